@@ -1,0 +1,70 @@
+"""One exception family for the workbench, and the one map from exceptions to exit codes.
+
+Every error subclasses both :class:`OcsError` and the matching builtin, so library callers can
+catch ``ValueError`` and the CLI can map any :class:`OcsError` to the contract's exit code.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+#: Exit codes of the command contract (contract §3).
+EXIT_OK = 0
+EXIT_ALARM = 1
+EXIT_USAGE = 2
+EXIT_INPUT = 3
+EXIT_INTERNAL = 4
+
+
+class OcsError(Exception):
+    """Base of every error the workbench raises on purpose."""
+
+    exit_code = EXIT_INTERNAL
+
+
+class ConfigError(OcsError, ValueError):
+    """The config file is missing, malformed or has values out of range (exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+class UsageError(OcsError, ValueError):
+    """A command was called with arguments that do not fit (exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+class InputDataError(OcsError, ValueError):
+    """The input data (a run, a mast table, a summary) is unreadable or invalid (exit 3)."""
+
+    exit_code = EXIT_INPUT
+
+
+class SchemaError(InputDataError):
+    """The run's schema does not match the contract or the config (exit 3)."""
+
+
+class OutputError(OcsError, OSError):
+    """An output could not be written (exit 3: the environment, not the software, failed)."""
+
+    exit_code = EXIT_INPUT
+
+
+class ModelError(OcsError, ValueError):
+    """The strip model or sensor geometry cannot identify what is asked of it (exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+def suggest(name: str, candidates: Iterable[str]) -> str:
+    """Return ``"; did you mean 'x'?"`` for the nearest candidate, or ``""`` when none is close."""
+    match = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
+    return f"; did you mean '{match[0]}'?" if match else ""
+
+
+def exit_code_for(exc: BaseException) -> int:
+    """Map an exception to the contract's exit code (4 for anything unexpected)."""
+    if isinstance(exc, OcsError):
+        return exc.exit_code
+    return EXIT_INTERNAL
