@@ -14,6 +14,7 @@ the mode defaults to ``"measured"`` (or ``frame_mode = "..."`` sets it).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tomllib
 import typing
@@ -47,9 +48,7 @@ class SliderConfig:
         left, right = self.spring_positions_m
         for x in self.spring_positions_m:
             if abs(x) > half + 1e-12:
-                raise ConfigError(
-                    f"{where}.spring_positions_m: {x} m lies outside the strip [-{half:g}, {half:g}] m"
-                )
+                raise ConfigError(f"{where}.spring_positions_m: {x} m lies outside the strip [-{half:g}, {half:g}] m")
         if not left < right:
             raise ConfigError(f"{where}.spring_positions_m: left must be < right, got [{left}, {right}]")
         if not 0 <= self.damping_ratio < 1:
@@ -97,7 +96,7 @@ class SensorsConfig:
             )
         for kind, group in (("laser", self.laser), ("frame_laser", self.frame_laser)):
             xs = sorted(las.x_m for las in group)
-            for a, b in zip(xs, xs[1:], strict=False):
+            for a, b in itertools.pairwise(xs):
                 if abs(a - b) < 1e-6:
                     raise ConfigError(f"{where}.{kind}: two lasers at one position x_m = {a} m")
         columns = [las.column for las in self.laser + self.frame_laser]
@@ -106,8 +105,7 @@ class SensorsConfig:
             raise ConfigError(f"{where}: column {dup[0]!r} is used by more than one laser")
         if self.frame_mode == "measured" and not self.frame_laser:
             raise ConfigError(
-                f"{where}.frame: mode 'measured' needs at least one [[sensors.frame]] laser "
-                "(or set frame = 'free')"
+                f"{where}.frame: mode 'measured' needs at least one [[sensors.frame]] laser (or set frame = 'free')"
             )
         if self.tare_window_s is not None:
             a, b = self.tare_window_s
@@ -376,7 +374,7 @@ def _coerce(value: Any, hint: Any, where: str, owner: type, name: str) -> Any:
     if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
         if value is None:
             return None
-        inner = [a for a in args if a is not type(None)][0]
+        inner = next(a for a in args if a is not type(None))
         return _coerce(value, inner, where, owner, name)
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:  # tuple[LaserConfig, ...]

@@ -1,0 +1,47 @@
+"""Shared CLI plumbing: the one place exceptions become one stderr line and an exit code."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import traceback
+from collections.abc import Iterator
+
+import typer
+
+from ..errors import EXIT_INTERNAL, OcsError, exit_code_for
+
+#: Set by the app callback from ``--debug``; read only by :func:`cli_errors`.
+STATE = {"debug": False, "verbosity": 0}
+
+
+@contextlib.contextmanager
+def cli_errors() -> Iterator[None]:
+    """Turn any exception into one readable stderr line and the contract's exit code.
+
+    With ``--debug`` the traceback is printed too.
+    """
+    try:
+        yield
+    except typer.Exit:
+        raise
+    except KeyboardInterrupt:
+        typer.echo("ocsw: interrupted", err=True)
+        raise typer.Exit(130) from None
+    except Exception as exc:
+        if STATE["debug"]:
+            traceback.print_exc(file=sys.stderr)
+        code = exit_code_for(exc)
+        if isinstance(exc, OcsError):
+            msg = str(exc)
+        else:
+            msg = f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)"
+            code = EXIT_INTERNAL
+        typer.echo(f"ocsw: error: {msg}".replace("\n", " "), err=True)
+        raise typer.Exit(code) from None
+
+
+def info(message: str, level: int = 0) -> None:
+    """Print a progress or summary line on stderr unless ``-q`` asked for less."""
+    if STATE["verbosity"] >= level:
+        typer.echo(message, err=True)

@@ -1,0 +1,44 @@
+"""The ``ocsw`` console script: one module per command, each parsing options and calling one
+library function."""
+
+from __future__ import annotations
+
+import typer
+
+from .. import __version__
+from . import model_cmd
+from .common import STATE
+
+app = typer.Typer(
+    name="ocsw",
+    help="Overhead-contact-system inspection: contact force, stagger, wire height and hard spots "
+    "from pantograph-strip laser displacements.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"ocsw {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="Print tracebacks on errors."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Only errors on stderr."),
+    verbose: int = typer.Option(0, "-v", "--verbose", count=True, help="More detail on stderr."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+) -> None:
+    STATE["debug"] = debug
+    STATE["verbosity"] = -1 if quiet else verbose
+
+
+app.command("model")(model_cmd.model)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
