@@ -1,0 +1,496 @@
+"""Tests of ocs_workbench.io.reader on real Parquet files written to tmp_path."""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from ocs_workbench.config import config_from_dict
+from ocs_workbench.errors import InputDataError, SchemaError
+from ocs_workbench.io.reader import (
+    Run,
+    RunQuality,
+    inspect_schema,
+    iter_run_blocks,
+    read_run,
+    write_run,
+)
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+FS = 5000.0
+SPEED = 160.0  # km/h
+
+
+def columns(config, n=5000, *, speed_kmh=SPEED, start_m=100.0, direction=1, with_speed=True, seed=0):
+    """Clean run columns for ``config``: uniform time, constant speed, laser readings in mm."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / FS
+    c = start_m + direction * t * speed_kmh / 3.6
+    cols = {"time_s": t, "chainage_m": c}
+    if with_speed:
+        cols["speed_kmh"] = np.full(n, speed_kmh)
+    for j, las in enumerate(config.sensors.laser):
+        cols[las.column] = (150.0 + j + rng.normal(0, 0.01, n)).astype(np.float32)
+    for j, las in enumerate(config.sensors.frame_laser):
+        cols[las.column] = (210.0 + j + rng.normal(0, 0.01, n)).astype(np.float32)
+    return cols
+
+
+def write_raw(path, cols, fields_meta=None, schema_meta=None):
+    """Write ``cols`` with plain pyarrow (no contract help), optional per-field metadata."""
+    fields_meta = fields_meta or {}
+    arrays = [pa.array(v) for v in cols.values()]
+    fields = [pa.field(k, a.type, metadata=fields_meta.get(k)) for k, a in zip(cols, arrays, strict=True)]
+    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=schema_meta)), path)
+    return path
+
+
+def load_config_dict(path: Path) -> dict:
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
+def message(excinfo) -> str:
+    text = str(excinfo.value)
+    assert "\n" not in text
+    return text
+
+
+# --------------------------------------------------------------------------- good files
+
+
+def test_round_trip_default(tmp_path, default_config):
+    cols = columns(default_config)
+    meta = {"run_id": "r-42", "ocsw.line": "L7", "track": 2, "started_at": "2024-05-01T10:00:00Z"}
+    path = write_run(tmp_path / "run.parquet", cols, metadata=meta, row_group_rows=1200)
+    before = path.read_bytes()
+    pf = pq.ParquetFile(path)
+    assert pf.metadata.num_row_groups == 5
+    assert pf.schema_arrow.field("laser_1_mm").type == pa.float32()
+    assert pf.schema_arrow.field("laser_1_mm").metadata == {b"unit": b"mm"}
+    assert pf.schema_arrow.field("time_s").metadata == {b"unit": b"s"}
+    assert pf.schema_arrow.field("speed_kmh").metadata == {b"unit": b"km/h"}
+    pf.close()
+
+    run = read_run(path, default_config)
+    assert isinstance(run, Run) and isinstance(run.quality, RunQuality)
+    assert run.n_samples == 5000
+    assert run.laser_range_m.shape == (5000, 5) and run.frame_range_m.shape == (5000, 2)
+    for j, las in enumerate(default_config.sensors.laser):
+        np.testing.assert_array_equal(run.laser_range_m[:, j], cols[las.column].astype(np.float64) / 1000)
+    for j, las in enumerate(default_config.sensors.frame_laser):
+        assert las.offset_mm == -60.0
+        expect = (cols[las.column].astype(np.float64) - 60.0) / 1000
+        np.testing.assert_allclose(run.frame_range_m[:, j], expect, rtol=0, atol=1e-12)
+    assert run.frame_range_m[0, 0] == pytest.approx(0.150, abs=1e-4)
+    np.testing.assert_array_equal(run.time_s, cols["time_s"])
+    np.testing.assert_array_equal(run.chainage_m, cols["chainage_m"])
+    assert not run.speed_derived and np.all(run.speed_kmh == SPEED)
+    assert run.laser_x_m == (-0.4, -0.2, 0.0, 0.2, 0.4) and run.frame_x_m == (-0.42, 0.42)
+    assert run.laser_columns[0] == "laser_1_mm" and run.frame_columns == ("frame_1_mm", "frame_2_mm")
+    assert run.metadata == {"run_id": "r-42", "line": "L7", "track": "2", "started_at": "2024-05-01T10:00:00Z"}
+    assert run.sha256 == hashlib.sha256(before).hexdigest()
+    assert run.path == str(path)
+    assert run.fs_hz == pytest.approx(FS)
+    assert run.direction == 1 and run.row_offset == 0
+    q = run.quality
+    assert q.n_time_gaps == 0 and q.n_standstill == 0 and q.messages() == []
+    assert q.nan_count["laser_3_mm"] == 0 and q.nonfinite_count["time_s"] == 0
+    assert path.read_bytes() == before  # never modified
+    assert not list(tmp_path.glob("*.tmp-*"))  # atomic write left nothing behind
+
+
+def test_paper_config_has_no_frame_lasers(tmp_path, paper_config):
+    path = write_run(tmp_path / "run.parquet", columns(paper_config, n=300))
+    run = read_run(path, paper_config)
+    assert run.frame_range_m.shape == (300, 0) and run.frame_x_m == ()
+    assert run.laser_range_m.shape == (300, 5)
+
+
+def test_offsets_applied(tmp_path):
+    data = {
+        "slider": {
+            "length_m": 0.8,
+            "line_density_kg_m": 2.5,
+            "bending_stiffness_Nm2": 1720.0,
+            "spring_stiffness_N_m": 2500.0,
+            "spring_positions_m": [-0.4, 0.4],
+        },
+        "sensors": {
+            "base_height_m": 4.1,
+            "frame": "free",
+            "laser": [
+                {"column": "a_mm", "x_m": -0.4, "offset_mm": 1.5},
+                {"column": "b_mm", "x_m": 0.0},
+                {"column": "c_mm", "x_m": 0.4, "offset_mm": -2.0},
+            ],
+        },
+    }
+    cfg = config_from_dict(data)
+    n = 100
+    t = np.arange(n) / FS
+    cols = {"time_s": t, "chainage_m": t * 10, "a_mm": np.full(n, 100.0), "b_mm": np.full(n, 100.0), "c_mm": [100] * n}
+    run = read_run(write_run(tmp_path / "o.parquet", cols), cfg)
+    np.testing.assert_allclose(run.laser_range_m[0], [0.1015, 0.100, 0.098])
+
+
+def test_write_run_dtypes_and_pandas(tmp_path, paper_config):
+    pd = pytest.importorskip("pandas")
+    cols = columns(paper_config, n=50)
+    cols["laser_2_mm"] = cols["laser_2_mm"].astype(np.float64)
+    cols["note"] = np.arange(50)
+    path = write_run(tmp_path / "p.parquet", pd.DataFrame(cols))
+    schema = pq.read_schema(path)
+    assert schema.field("laser_1_mm").type == pa.float32()
+    assert schema.field("laser_2_mm").type == pa.float64()
+    assert schema.field("note").metadata is None
+    forced = pq.read_schema(write_run(tmp_path / "q.parquet", cols, mm_dtype="float32"))
+    assert forced.field("laser_2_mm").type == pa.float32()
+    with pytest.raises(ValueError, match="time_s"):
+        write_run(tmp_path / "r.parquet", {"chainage_m": [0.0, 1.0]})
+
+
+def test_columns_extra(tmp_path, paper_config):
+    cols = columns(paper_config, n=400)
+    cols["pantograph_id_mm"] = np.arange(400, dtype=np.float64)
+    path = write_run(tmp_path / "x.parquet", cols, row_group_rows=150)
+    run = read_run(path, paper_config, columns_extra=["pantograph_id_mm"])
+    np.testing.assert_array_equal(run.extra["pantograph_id_mm"], np.arange(400))
+    with pytest.raises(SchemaError) as exc:
+        read_run(path, paper_config, columns_extra=["pantograph_ix_mm"])
+    assert "missing extra column 'pantograph_ix_mm'; did you mean 'pantograph_id_mm'?" in message(exc)
+
+
+def test_decreasing_chainage_accepted(tmp_path, default_config):
+    cols = columns(default_config, direction=-1, start_m=5000.0, with_speed=False)
+    run = read_run(write_run(tmp_path / "down.parquet", cols), default_config)
+    assert run.direction == -1
+    assert run.speed_derived
+    np.testing.assert_allclose(run.speed_kmh, SPEED, rtol=1e-6)
+
+
+def test_zero_net_chainage_is_plus_one(tmp_path, paper_config):
+    cols = columns(paper_config, n=200, speed_kmh=0.0)
+    run = read_run(write_run(tmp_path / "still.parquet", cols), paper_config)
+    assert run.direction == 1
+    assert run.quality.n_standstill == 200
+    assert run.quality.standstill_spans == ((0, 200),)
+    assert run.quality.standstill_rows[:3] == (0, 1, 2)
+
+
+def test_nan_dropouts_kept_and_counted(tmp_path, default_config):
+    cols = columns(default_config)
+    cols["laser_3_mm"][1000:1100] = np.nan  # a 20 ms burst
+    cols["laser_5_mm"][7] = np.inf
+    cols["frame_2_mm"][9] = -np.inf
+    run = read_run(write_run(tmp_path / "nan.parquet", cols), default_config)
+    assert np.isnan(run.laser_range_m[1000:1100, 2]).all()
+    assert np.isfinite(run.laser_range_m[:1000, 2]).all() and np.isfinite(run.laser_range_m[1100:, 2]).all()
+    assert np.isnan(run.laser_range_m[7, 4]) and np.isnan(run.frame_range_m[9, 1])
+    q = run.quality
+    assert q.nan_count["laser_3_mm"] == 100 and q.nonfinite_count["laser_3_mm"] == 100
+    assert q.nan_count["laser_5_mm"] == 0 and q.nonfinite_count["laser_5_mm"] == 1
+    assert q.nonfinite_count["frame_2_mm"] == 1
+    text = "\n".join(q.messages())
+    assert "laser_3_mm: 100 dropout sample(s) (NaN)" in text
+    assert "laser_5_mm: 1 infinite reading(s) set to NaN" in text
+
+
+def test_null_laser_values_are_dropouts(tmp_path, paper_config):
+    cols = columns(paper_config, n=100)
+    laser = pa.array(cols["laser_2_mm"], mask=np.arange(100) < 3)
+    cols["laser_2_mm"] = laser
+    run = read_run(write_run(tmp_path / "null.parquet", cols), paper_config)
+    assert np.isnan(run.laser_range_m[:3, 1]).all() and run.quality.nan_count["laser_2_mm"] == 3
+
+
+def test_time_gap_reported(tmp_path, paper_config):
+    cols = columns(paper_config)
+    cols["time_s"][2000:] += 0.01  # 10 ms of missing samples before row 2000
+    run = read_run(write_run(tmp_path / "gap.parquet", cols), paper_config)
+    q = run.quality
+    assert q.n_time_gaps == 1
+    ((row, gap),) = q.time_gaps
+    assert row == 2000 and gap == pytest.approx(0.01 + 1 / FS)
+    assert run.fs_hz == pytest.approx(FS)
+    assert any("time gap" in m for m in q.messages())
+
+
+def test_speed_derived_when_absent(tmp_path, paper_config):
+    cols = columns(paper_config, n=10_000, speed_kmh=87.0, with_speed=False)
+    run = read_run(write_run(tmp_path / "nospeed.parquet", cols), paper_config)
+    assert run.speed_derived and run.speed_kmh.shape == (10_000,)
+    np.testing.assert_allclose(run.speed_kmh, 87.0, rtol=0.01)
+
+
+def test_speed_derived_smooths_odometer_steps(tmp_path, paper_config):
+    cols = columns(paper_config, n=10_000, speed_kmh=87.0, with_speed=False)
+    cols["chainage_m"] = np.floor(cols["chainage_m"] * 100) / 100  # 1 cm odometer resolution
+    run = read_run(write_run(tmp_path / "steps.parquet", cols), paper_config)
+    np.testing.assert_allclose(run.speed_kmh, 87.0, rtol=0.01)
+    assert run.quality.n_standstill == 0
+
+
+# --------------------------------------------------------------------------- file errors
+
+
+def test_missing_file(tmp_path, paper_config):
+    path = tmp_path / "absent.parquet"
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == f"{path}: file not found"
+    with pytest.raises(InputDataError, match="file not found"):
+        inspect_schema(path, paper_config)
+
+
+def test_not_parquet(tmp_path, paper_config):
+    path = tmp_path / "notes.parquet"
+    path.write_text("time_s,chainage_m\n0,0\n")
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
+    assert not isinstance(exc.value, SchemaError)
+
+
+def test_truncated(tmp_path, paper_config):
+    good = write_run(tmp_path / "good.parquet", columns(paper_config))
+    data = good.read_bytes()
+    path = tmp_path / "cut.parquet"
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
+    with pytest.raises(InputDataError, match="not a readable Parquet file"):
+        iter_run_blocks(path, paper_config)
+
+
+def test_corrupt_data_page_footer_intact(tmp_path, paper_config):
+    good = write_run(tmp_path / "good.parquet", columns(paper_config), row_group_rows=2500)
+    data = bytearray(good.read_bytes())
+    data[100:164] = b"\xff" * 64  # inside the first (snappy-compressed) data page
+    path = tmp_path / "corrupt.parquet"
+    path.write_bytes(bytes(data))
+    assert "laser_1_mm" in inspect_schema(path, paper_config).names  # footer only: still fine
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
+
+
+def test_directory(tmp_path, paper_config):
+    with pytest.raises(InputDataError, match="not a readable Parquet file"):
+        read_run(tmp_path, paper_config)
+
+
+def test_empty(tmp_path, paper_config):
+    cols = {k: v[:0] for k, v in columns(paper_config).items()}
+    path = write_run(tmp_path / "empty.parquet", cols)
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == f"{path}: the run has no rows"
+    with pytest.raises(InputDataError, match="the run has no rows"):
+        iter_run_blocks(path, paper_config)
+
+
+def test_single_row(tmp_path, paper_config):
+    path = write_run(tmp_path / "one.parquet", columns(paper_config, n=1))
+    with pytest.raises(InputDataError, match="only 1 row; at least 2 are needed"):
+        read_run(path, paper_config)
+
+
+# --------------------------------------------------------------------------- schema errors
+
+
+def test_missing_laser_suggests_file_column(tmp_path, paper_config):
+    cols = columns(paper_config)
+    cols["laser_l_mm"] = cols.pop("laser_1_mm")  # typo in the file
+    path = write_run(tmp_path / "typo.parquet", cols)
+    with pytest.raises(SchemaError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == f"{path}: missing laser column 'laser_1_mm'; did you mean 'laser_l_mm'?"
+
+
+def test_missing_laser_suggests_existing_for_config_typo(tmp_path, paper_config):
+    data = load_config_dict(CONFIGS / "paper-section5.toml")
+    data["sensors"]["laser"][0]["column"] = "laser_l_mm"  # typo in the config
+    cfg = config_from_dict(data)
+    path = write_run(tmp_path / "ok.parquet", columns(paper_config))
+    with pytest.raises(SchemaError) as exc:
+        inspect_schema(path, cfg)
+    assert "missing laser column 'laser_l_mm'; did you mean 'laser_1_mm'?" in message(exc)
+
+
+def test_missing_frame_column(tmp_path, default_config, paper_config):
+    path = write_run(tmp_path / "noframe.parquet", columns(paper_config))
+    with pytest.raises(SchemaError) as exc:
+        read_run(path, default_config)
+    text = message(exc)
+    assert "missing frame laser column 'frame_1_mm'" in text and "missing frame laser column 'frame_2_mm'" in text
+
+
+def test_non_numeric_laser(tmp_path, paper_config):
+    cols = columns(paper_config, n=20)
+    cols["laser_3_mm"] = [f"{v:.3f}" for v in cols["laser_3_mm"]]
+    cols["laser_4_mm"] = np.zeros(20, dtype=bool)
+    path = write_raw(tmp_path / "str.parquet", cols)
+    with pytest.raises(SchemaError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == (
+        f"{path}: column 'laser_3_mm' has type string, expected a number (float or int); "
+        "column 'laser_4_mm' has type bool, expected a number (float or int)"
+    )
+
+
+def test_integer_columns_accepted(tmp_path, paper_config):
+    cols = columns(paper_config, n=20)
+    cols["laser_2_mm"] = np.arange(20, dtype=np.int32) + 100
+    run = read_run(write_raw(tmp_path / "int.parquet", cols), paper_config)
+    assert run.laser_range_m[5, 1] == pytest.approx(0.105)
+
+
+def test_wrong_unit(tmp_path, paper_config):
+    path = write_raw(tmp_path / "unit.parquet", columns(paper_config, n=20), {"laser_2_mm": {b"unit": b"m"}})
+    with pytest.raises(SchemaError) as exc:
+        inspect_schema(path, paper_config)
+    assert message(exc) == f"{path}: column 'laser_2_mm' has unit 'm', expected 'mm'"
+
+
+def test_no_unit_metadata_accepted(tmp_path, paper_config):
+    path = write_raw(tmp_path / "plain.parquet", columns(paper_config, n=20))
+    schema = inspect_schema(path, paper_config)
+    assert "laser_1_mm" in schema.names
+
+
+def test_several_schema_problems_in_one_message(tmp_path, paper_config):
+    cols = columns(paper_config, n=20)
+    cols.pop("time_s")
+    cols["laser_5_mm"] = ["x"] * 20
+    units = {"chainage_m": {b"unit": b"km"}, "speed_kmh": {b"unit": b"m/s"}}
+    path = write_raw(tmp_path / "many.parquet", cols, units)
+    with pytest.raises(SchemaError) as exc:
+        read_run(path, paper_config)
+    text = message(exc)
+    assert text.startswith(f"{path}: ")
+    parts = text[len(f"{path}: ") :].split("; ")
+    assert parts == [
+        "missing required column 'time_s'",
+        "column 'chainage_m' has unit 'km', expected 'm'",
+        "column 'laser_5_mm' has type string, expected a number (float or int)",
+        "column 'speed_kmh' has unit 'm/s', expected 'km/h'",
+    ]
+
+
+# --------------------------------------------------------------------------- value errors
+
+
+def test_time_backwards_and_duplicate(tmp_path, paper_config):
+    cols = columns(paper_config)
+    cols["time_s"][10] = cols["time_s"][9]  # duplicate
+    cols["time_s"][500] = cols["time_s"][498]  # backwards
+    path = write_run(tmp_path / "time.parquet", cols, row_group_rows=700)
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == f"{path}: time_s is not strictly increasing at rows 10, 500"
+
+
+def test_time_not_finite_and_chainage_reversing_together(tmp_path, paper_config):
+    cols = columns(paper_config)
+    cols["time_s"][42] = np.nan
+    cols["chainage_m"][3000:] -= 5.0  # jumps back 5 m
+    path = write_run(tmp_path / "bad.parquet", cols)
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc) == (
+        f"{path}: time_s is not finite at row 42; chainage_m is not monotonic: it reverses at row 3000 "
+        "(the run increases overall; 1 step(s) go the other way)"
+    )
+
+
+def test_many_offending_rows_are_capped(tmp_path, paper_config):
+    cols = columns(paper_config)
+    cols["time_s"][100:120] = cols["time_s"][99]
+    path = write_run(tmp_path / "flat.parquet", cols)
+    with pytest.raises(InputDataError) as exc:
+        read_run(path, paper_config)
+    assert message(exc).endswith("time_s is not strictly increasing at rows 100, 101, 102, 103, 104 (20 in all)")
+
+
+def test_chainage_reversing_in_decreasing_run(tmp_path, paper_config):
+    cols = columns(paper_config, direction=-1, start_m=900.0)
+    cols["chainage_m"][2500] += 1.0
+    path = write_run(tmp_path / "rev.parquet", cols)
+    with pytest.raises(InputDataError, match=r"reverses at row 2500 \(the run decreases overall"):
+        read_run(path, paper_config)
+
+
+# --------------------------------------------------------------------------- streaming
+
+
+def test_blocks_match_whole_run(tmp_path, default_config):
+    cols = columns(default_config, n=5003)
+    cols["time_s"][3000:] += 0.004
+    path = write_run(tmp_path / "blocks.parquet", cols, metadata={"run_id": "b"}, row_group_rows=777)
+    run = read_run(path, default_config)
+    blocks = list(iter_run_blocks(path, default_config, block_rows=1000))
+    assert [b.row_offset for b in blocks] == [0, 1000, 2000, 3000, 4000, 5000]
+    assert [b.n_samples for b in blocks] == [1000] * 5 + [3]
+    np.testing.assert_array_equal(np.concatenate([b.laser_range_m for b in blocks]), run.laser_range_m)
+    np.testing.assert_array_equal(np.concatenate([b.frame_range_m for b in blocks]), run.frame_range_m)
+    np.testing.assert_array_equal(np.concatenate([b.time_s for b in blocks]), run.time_s)
+    assert all(b.sha256 == run.sha256 and b.metadata == {"run_id": "b"} for b in blocks)
+    # the gap falls on a block boundary: reported by the block that holds row 3000
+    assert blocks[3].quality.time_gaps == ((3000, pytest.approx(0.004 + 1 / FS)),)
+    assert sum(b.quality.n_time_gaps for b in blocks) == 1 == run.quality.n_time_gaps
+
+
+def test_blocks_check_time_across_boundary(tmp_path, paper_config):
+    cols = columns(paper_config, n=3000)
+    cols["time_s"][1000] = cols["time_s"][999]
+    path = write_run(tmp_path / "dup.parquet", cols)
+    gen = iter_run_blocks(path, paper_config, block_rows=1000)
+    first = next(gen)
+    assert first.n_samples == 1000
+    with pytest.raises(InputDataError) as exc:
+        next(gen)
+    assert message(exc) == f"{path}: time_s is not strictly increasing at row 1000"
+
+
+def test_blocks_check_chainage_direction(tmp_path, paper_config):
+    cols = columns(paper_config, n=3000)
+    cols["chainage_m"][2000:] -= 1.0
+    path = write_run(tmp_path / "back.parquet", cols)
+    with pytest.raises(InputDataError, match="reverses at row 2000"):
+        list(iter_run_blocks(path, paper_config, block_rows=1000))
+
+
+def test_blocks_schema_checked_eagerly(tmp_path, paper_config):
+    cols = columns(paper_config, n=20)
+    cols.pop("laser_3_mm")
+    path = write_run(tmp_path / "eager.parquet", cols)
+    with pytest.raises(SchemaError, match="missing laser column 'laser_3_mm'"):
+        iter_run_blocks(path, paper_config)
+
+
+def test_run_shape_check(paper_config):
+    q = RunQuality(n_rows=3, median_dt_s=0.1)
+    good = {
+        "time_s": np.arange(3.0),
+        "chainage_m": np.arange(3.0),
+        "speed_kmh": np.zeros(3),
+        "speed_derived": False,
+        "laser_range_m": np.zeros((3, 5)),
+        "frame_range_m": np.zeros((3, 0)),
+        "laser_x_m": paper_config.sensors.laser_x_m,
+        "frame_x_m": (),
+        "metadata": {},
+        "path": "x",
+        "sha256": "",
+        "quality": q,
+    }
+    assert Run(**good).fs_hz == pytest.approx(1.0)
+    with pytest.raises(ValueError, match=r"laser_range_m: shape \(3, 4\), expected \(3, 5\)"):
+        Run(**{**good, "laser_range_m": np.zeros((3, 4))})
