@@ -1,0 +1,213 @@
+"""Separable nonlinear least squares for one point load (P, a) on the strip's Green's function.
+
+Given the static-equivalent deflection at the lasers ``v`` (m, positive down; inertia and
+damping already moved to the load side by the caller), find for every sample
+
+    min over a, P (and a heave offset β when the frame is not measured) of
+        ‖ v − P·G(x_L, a) − β·1 ‖²
+
+For fixed ``a`` the problem is linear, so ``P`` (and ``β``) are eliminated in closed form and
+only ``a`` is searched on a coarse grid; Gauss–Newton on (P, a[, β]) then converges from the best
+grid point (quadratically; a few iterations reach rounding on noiseless data).
+All samples are solved at once (vectorised); samples are grouped by which lasers are valid.
+:func:`fit_point_load_reference` is the slow, obviously correct twin (scipy per sample).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from ..model.fe import StripModel
+
+
+@dataclass(frozen=True)
+class PointLoadFit:
+    """Per-sample result of the point-load fit.
+
+    Attributes
+    ----------
+    force_N : ndarray, shape (n,)
+    position_m : ndarray, shape (n,)
+    offset_m : ndarray, shape (n,)
+        Fitted heave offset β (0 when not fitted).
+    residual_rms_m : ndarray, shape (n,)
+        RMS misfit over the valid lasers.
+    n_lasers : ndarray of int, shape (n,)
+        Lasers used; 0 where the sample could not be solved (then force/position are NaN).
+    """
+
+    force_N: np.ndarray
+    position_m: np.ndarray
+    offset_m: np.ndarray
+    residual_rms_m: np.ndarray
+    n_lasers: np.ndarray
+
+
+class GreenTable:
+    """Green's function G(x_L, a) of a model for fixed laser points and any load position."""
+
+    def __init__(self, model: StripModel, laser_x_m: Sequence[float]):
+        self.model = model
+        self.laser_x_m = np.asarray(laser_x_m, dtype=float)
+        # C_L = N(x_L) K⁻¹, transposed so rows are DOFs: shape (n_dof, n_lasers)
+        clt = (model.interpolation(self.laser_x_m) @ model.compliance).T
+        nodes = model.nodes_x_m
+        h = np.diff(nodes)[:, None]
+        w0, r0, w1, r1 = clt[0:-2:2], clt[1:-2:2], clt[2::2], clt[3::2]
+        # Hermite shape functions regrouped as a cubic in the local coordinate s per element:
+        # G(a) = c0 + c1·s + c2·s² + c3·s³, coefficients shape (n_elements, 4, n_lasers)
+        self._coef = np.stack([w0, h * r0, -3 * w0 - 2 * h * r0 + 3 * w1 - h * r1, 2 * w0 + h * r0 - 2 * w1 + h * r1], 1)
+        self._nodes = nodes
+
+    def __call__(self, a_m: np.ndarray) -> np.ndarray:
+        """G at load positions ``a_m`` (n,), shape (n, n_lasers), m/N."""
+        a = np.asarray(a_m, dtype=float)
+        nodes = self._nodes
+        e = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, len(nodes) - 2)
+        s = ((a - nodes[e]) / (nodes[e + 1] - nodes[e]))[:, None]
+        c = self._coef[e]
+        return c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
+
+    def with_slope(self, a_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """G and dG/da at ``a_m`` (n,), each shape (n, n_lasers), m/N and 1/N."""
+        a = np.asarray(a_m, dtype=float)
+        nodes = self._nodes
+        e = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, len(nodes) - 2)
+        h = (nodes[e + 1] - nodes[e])[:, None]
+        s = (a[:, None] - nodes[e][:, None]) / h
+        c = self._coef[e]
+        g = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
+        dg = (c[:, 1] + s * (2 * c[:, 2] + 3 * s * c[:, 3])) / h
+        return g, dg
+
+
+def _objective(v: np.ndarray, g: np.ndarray, with_offset: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Misfit and P for rows v (m, L) against G columns g (m, k, L) or (k, L)."""
+    if with_offset:
+        v = v - v.mean(axis=-1, keepdims=True)
+        g = g - g.mean(axis=-1, keepdims=True)
+    if g.ndim == 2:
+        gv = v @ g.T
+        gg = np.einsum("kl,kl->k", g, g)[None, :]
+    else:
+        gv = np.einsum("ml,mkl->mk", v, g)
+        gg = np.einsum("mkl,mkl->mk", g, g)
+    vv = np.einsum("ml,ml->m", v, v)[:, None]
+    # The wire only pushes: P >= 0. Without this a mirrored position with a negative P can fit
+    # the pitch when the frame is free.
+    gv = np.maximum(gv, 0.0)
+    return vv - gv * gv / gg, gv / gg
+
+
+def _gauss_newton(v, table, cols, a, p, with_offset, h, a_range, n_iter):
+    """Gauss–Newton on (P, a[, β]) from a grid start; steps in a limited to ±h."""
+    m = len(a)
+    b = np.zeros(m)
+    for _ in range(n_iter):
+        g, dg = table.with_slope(a)
+        g, dg = g[:, cols], dg[:, cols]
+        if with_offset:
+            b = (v - p[:, None] * g).mean(axis=1)
+            r = v - p[:, None] * g - b[:, None]
+            j = np.stack([g, p[:, None] * dg, np.ones_like(g)], axis=2)  # (m, L, 3)
+        else:
+            r = v - p[:, None] * g
+            j = np.stack([g, p[:, None] * dg], axis=2)
+        jtj = np.einsum("mli,mlj->mij", j, j)
+        jtr = np.einsum("mli,ml->mi", j, r)
+        jtj += 1e-12 * np.trace(jtj, axis1=1, axis2=2)[:, None, None] * np.eye(jtj.shape[1])
+        step = np.linalg.solve(jtj, jtr[..., None])[..., 0]
+        p = np.maximum(p + step[:, 0], 0.0)
+        a = np.clip(a + np.clip(step[:, 1], -h, h), a_range[0], a_range[1])
+    return a, p, b
+
+
+def fit_point_load(
+    v_m: np.ndarray,
+    table: GreenTable,
+    *,
+    with_offset: bool,
+    a_range_m: tuple[float, float],
+    n_grid: int = 41,
+    n_iter: int = 3,
+    min_lasers: int = 3,
+) -> PointLoadFit:
+    """Fit (P, a[, β]) to every row of ``v_m``.
+
+    Parameters
+    ----------
+    v_m : ndarray, shape (n, n_lasers)
+        Static-equivalent deflection (m, down); NaN marks an unusable laser in that sample.
+    table : GreenTable
+    with_offset : bool
+        Also fit a common heave offset β (frame not measured).
+    a_range_m : (float, float)
+        Interval searched for the contact point, m.
+    min_lasers : int
+        Samples with fewer valid lasers are not solved.
+    """
+    n, n_l = v_m.shape
+    force = np.full(n, np.nan)
+    pos = np.full(n, np.nan)
+    off = np.zeros(n)
+    res = np.full(n, np.nan)
+    valid = np.isfinite(v_m)
+    counts = valid.sum(axis=1)
+    grid = np.linspace(a_range_m[0], a_range_m[1], n_grid)
+    h = grid[1] - grid[0]
+    g_grid = table(grid)  # (k, L)
+    codes = valid @ (1 << np.arange(n_l))
+    for code in np.unique(codes[counts >= min_lasers]):
+        rows = np.flatnonzero(codes == code)
+        cols = np.flatnonzero((int(code) >> np.arange(n_l)) & 1)
+        v = v_m[np.ix_(rows, cols)]
+        f, pg = _objective(v, g_grid[:, cols], with_offset)
+        k = np.argmin(f, axis=1)
+        a = grid[k]
+        p = np.maximum(pg[np.arange(len(rows)), k], 0.0)
+        a, p, b = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
+        g = table(a)[:, cols]
+        f1, p1 = _objective(v, g[:, None, :], with_offset)
+        force[rows] = p1[:, 0]
+        pos[rows] = a
+        if with_offset:
+            off[rows] = (v - p1[:, :1] * g).mean(axis=1)
+        res[rows] = np.sqrt(np.maximum(f1[:, 0], 0.0) / len(cols))
+    counts = np.where(np.isfinite(force), counts, 0)
+    return PointLoadFit(force, pos, off, res, counts)
+
+
+def fit_point_load_reference(
+    v_m: np.ndarray, model: StripModel, laser_x_m: Sequence[float], *, with_offset: bool, a_range_m: tuple[float, float]
+) -> PointLoadFit:
+    """Slow twin of :func:`fit_point_load`: bounded scalar minimisation per sample, exact G."""
+    x = np.asarray(laser_x_m, dtype=float)
+    n = len(v_m)
+    out = [np.full(n, np.nan), np.full(n, np.nan), np.zeros(n), np.full(n, np.nan)]
+    counts = np.zeros(n, dtype=int)
+    for i in range(n):
+        ok = np.isfinite(v_m[i])
+        if ok.sum() < 3:
+            continue
+        v = v_m[i, ok]
+
+        def solve(a: float, v: np.ndarray = v, ok: np.ndarray = ok) -> tuple[float, float, float]:
+            g = model.flexibility(x[ok], [a])[:, 0]
+            basis = np.stack([g, np.ones_like(g)], axis=1) if with_offset else g[:, None]
+            coef, *_ = np.linalg.lstsq(basis, v, rcond=None)
+            r = v - basis @ coef
+            return float(r @ r), float(coef[0]), float(coef[1]) if with_offset else 0.0
+
+        best = min(np.linspace(*a_range_m, 161), key=lambda a: solve(a)[0])
+        step = (a_range_m[1] - a_range_m[0]) / 160
+        lo, hi = max(a_range_m[0], best - step), min(a_range_m[1], best + step)
+        opt = scipy.optimize.minimize_scalar(lambda a: solve(a)[0], bounds=(lo, hi), method="bounded",
+                                             options={"xatol": 1e-9})
+        r2, p, b = solve(opt.x)
+        out[0][i], out[1][i], out[2][i], out[3][i] = p, opt.x, b, np.sqrt(r2 / ok.sum())
+        counts[i] = ok.sum()
+    return PointLoadFit(*out, counts)

@@ -1,0 +1,137 @@
+"""What real lasers need before any estimate: spikes out, short gaps bridged, the rest masked.
+
+Spikes (arcing flashes, reflections) are single samples several mm off a smooth signal; after
+differentiation they would become thousands of m/s². They are found against a running median
+with a robust (MAD) threshold, and only where few lasers jump at once (a genuine fast strip
+motion moves every laser; a flash hits one). Spikes become gaps. Gaps up to ``max_bridge_s`` are
+bridged by linear interpolation; longer ones stay NaN and the estimators use the remaining
+lasers there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.ndimage
+
+
+@dataclass(frozen=True)
+class CleanLasers:
+    """Laser signals after preprocessing, with why each sample was touched.
+
+    Attributes
+    ----------
+    values : ndarray, shape (n_samples, n_lasers)
+        Cleaned signal (same unit as the input); NaN where unusable.
+    spike : ndarray of bool, shape (n_samples, n_lasers)
+        Samples removed as spikes.
+    dropout : ndarray of bool, shape (n_samples, n_lasers)
+        Samples NaN/inf in the input.
+    bridged : ndarray of bool, shape (n_samples, n_lasers)
+        Samples filled by linear interpolation (gaps ≤ ``max_bridge_samples``).
+    """
+
+    values: np.ndarray
+    spike: np.ndarray
+    dropout: np.ndarray
+    bridged: np.ndarray
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Samples still NaN after bridging, shape (n_samples, n_lasers)."""
+        return ~np.isfinite(self.values)
+
+
+def _fill_linear(x: np.ndarray) -> np.ndarray:
+    """Linear interpolation over non-finite samples of a 1-D series (ends held)."""
+    ok = np.isfinite(x)
+    if ok.all() or not ok.any():
+        return np.where(ok, x, 0.0) if not ok.any() else x.copy()
+    idx = np.arange(len(x))
+    return np.interp(idx, idx[ok], x[ok])
+
+
+def gap_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of the True runs of a 1-D bool mask."""
+    m = np.concatenate([[False], mask, [False]])
+    d = np.diff(m.astype(np.int8))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def find_spikes(
+    x: np.ndarray, threshold: float, mad_factor: float, window: int = 7, max_simultaneous: int = 1
+) -> np.ndarray:
+    """Single-sample outliers against a running median.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n_samples, n_lasers)
+        Signals; NaN allowed (never flagged).
+    threshold : float
+        Minimum jump from the running median to count (same unit as ``x``).
+    mad_factor : float
+        And at least this many robust sigmas (1.4826·MAD of the residual, per laser).
+    max_simultaneous : int
+        A sample is a spike only where at most this many lasers jump at once.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_samples, n_lasers)
+    """
+    n, n_l = x.shape
+    resid = np.zeros_like(x)
+    for j in range(n_l):
+        filled = _fill_linear(x[:, j])
+        resid[:, j] = filled - scipy.ndimage.median_filter(filled, size=window, mode="nearest")
+    sigma = 1.4826 * np.median(np.abs(resid), axis=0)
+    limit = np.maximum(threshold, mad_factor * sigma)
+    out = (np.abs(resid) > limit[None, :]) & np.isfinite(x)
+    crowded = out.sum(axis=1) > max_simultaneous
+    out[crowded, :] = False
+    return out
+
+
+def clean_lasers(
+    x: np.ndarray,
+    *,
+    spike_threshold: float,
+    mad_factor: float,
+    max_bridge_samples: int,
+) -> CleanLasers:
+    """Remove spikes, bridge short gaps, keep long gaps as NaN.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n_samples, n_lasers)
+    spike_threshold : float
+        Same unit as ``x`` (m inside the workbench).
+    max_bridge_samples : int
+        Longest gap bridged by linear interpolation, samples.
+    """
+    x = np.array(x, dtype=float, copy=True)
+    dropout = ~np.isfinite(x)
+    x[dropout] = np.nan
+    n_l = x.shape[1]
+    spike = find_spikes(x, spike_threshold, mad_factor, max_simultaneous=max(1, n_l // 3))
+    x[spike] = np.nan
+    bridged = np.zeros_like(dropout)
+    if max_bridge_samples > 0:
+        for j in range(n_l):
+            starts, ends = gap_runs(np.isnan(x[:, j]))
+            short = (ends - starts <= max_bridge_samples) & (starts > 0) & (ends < len(x))
+            if not short.any():
+                continue
+            filled = _fill_linear(x[:, j])
+            for s, e in zip(starts[short], ends[short], strict=True):
+                x[s:e, j] = filled[s:e]
+                bridged[s:e, j] = True
+    return CleanLasers(values=x, spike=spike, dropout=dropout, bridged=bridged)
+
+
+def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
+    """Grow True runs by ``margin`` samples on each side along axis 0."""
+    if margin <= 0 or not mask.any():
+        return mask.copy()
+    structure = np.ones((2 * margin + 1,) + (1,) * (mask.ndim - 1), dtype=bool)
+    return scipy.ndimage.binary_dilation(mask, structure=structure)
