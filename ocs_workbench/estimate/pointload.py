@@ -60,7 +60,9 @@ class GreenTable:
         w0, r0, w1, r1 = clt[0:-2:2], clt[1:-2:2], clt[2::2], clt[3::2]
         # Hermite shape functions regrouped as a cubic in the local coordinate s per element:
         # G(a) = c0 + c1·s + c2·s² + c3·s³, coefficients shape (n_elements, 4, n_lasers)
-        self._coef = np.stack([w0, h * r0, -3 * w0 - 2 * h * r0 + 3 * w1 - h * r1, 2 * w0 + h * r0 - 2 * w1 + h * r1], 1)
+        c2 = -3 * w0 - 2 * h * r0 + 3 * w1 - h * r1
+        c3 = 2 * w0 + h * r0 - 2 * w1 + h * r1
+        self._coef = np.stack([w0, h * r0, c2, c3], axis=1)
         self._nodes = nodes
 
     def __call__(self, a_m: np.ndarray) -> np.ndarray:
@@ -169,7 +171,7 @@ def fit_point_load(
         k = np.argmin(f, axis=1)
         a = grid[k]
         p = np.maximum(pg[np.arange(len(rows)), k], 0.0)
-        a, p, b = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
+        a, p, _ = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
         g = table(a)[:, cols]
         f1, p1 = _objective(v, g[:, None, :], with_offset)
         force[rows] = p1[:, 0]

@@ -79,7 +79,7 @@ def find_spikes(
     -------
     ndarray of bool, shape (n_samples, n_lasers)
     """
-    n, n_l = x.shape
+    n_l = x.shape[1]
     resid = np.zeros_like(x)
     for j in range(n_l):
         filled = _fill_linear(x[:, j])
