@@ -105,27 +105,38 @@ def _objective(v: np.ndarray, g: np.ndarray, with_offset: bool) -> tuple[np.ndar
     return vv - gv * gv / gg, gv / gg
 
 
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.einsum("ml,ml->m", x, y)
+
+
 def _gauss_newton(v, table, cols, a, p, with_offset, h, a_range, n_iter):
-    """Gauss–Newton on (P, a[, β]) from a grid start; steps in a limited to ±h."""
-    m = len(a)
-    b = np.zeros(m)
+    """Gauss–Newton on (P, a[, β]) from a grid start; steps in a limited to ±h.
+
+    The offset β is eliminated by centring (variable projection), so each step solves a 2×2
+    system in closed form.
+    """
+    full = len(cols) == len(table.laser_x_m)
+    if with_offset:
+        v = v - v.mean(axis=1, keepdims=True)
     for _ in range(n_iter):
         g, dg = table.with_slope(a)
-        g, dg = g[:, cols], dg[:, cols]
+        if not full:
+            g, dg = g[:, cols], dg[:, cols]
         if with_offset:
-            b = (v - p[:, None] * g).mean(axis=1)
-            r = v - p[:, None] * g - b[:, None]
-            j = np.stack([g, p[:, None] * dg, np.ones_like(g)], axis=2)  # (m, L, 3)
-        else:
-            r = v - p[:, None] * g
-            j = np.stack([g, p[:, None] * dg], axis=2)
-        jtj = np.einsum("mli,mlj->mij", j, j)
-        jtr = np.einsum("mli,ml->mi", j, r)
-        jtj += 1e-12 * np.trace(jtj, axis1=1, axis2=2)[:, None, None] * np.eye(jtj.shape[1])
-        step = np.linalg.solve(jtj, jtr[..., None])[..., 0]
-        p = np.maximum(p + step[:, 0], 0.0)
-        a = np.clip(a + np.clip(step[:, 1], -h, h), a_range[0], a_range[1])
-    return a, p, b
+            g = g - g.mean(axis=1, keepdims=True)
+            dg = dg - dg.mean(axis=1, keepdims=True)
+        r = v - p[:, None] * g
+        gg, gd, dd = _dot(g, g), _dot(g, dg), _dot(dg, dg)
+        gr, dr = _dot(g, r), _dot(dg, r)
+        # normal equations of J = [g, P·dg]: [[gg, P gd], [P gd, P² dd]] [dP, da] = [gr, P dr]
+        det = gg * dd - gd * gd
+        det = np.where(det > 1e-30 * gg * dd, det, np.inf)
+        dp = (dd * gr - gd * dr) / det
+        with np.errstate(divide="ignore", invalid="ignore"):
+            da = np.where(p > 0, (gg * dr - gd * gr) / (det * p), 0.0)
+        p = np.maximum(p + dp, 0.0)
+        a = np.clip(a + np.clip(np.nan_to_num(da), -h, h), a_range[0], a_range[1])
+    return a, p
 
 
 def fit_point_load(
@@ -171,7 +182,7 @@ def fit_point_load(
         k = np.argmin(f, axis=1)
         a = grid[k]
         p = np.maximum(pg[np.arange(len(rows)), k], 0.0)
-        a, p, _ = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
+        a, p = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
         g = table(a)[:, cols]
         f1, p1 = _objective(v, g[:, None, :], with_offset)
         force[rows] = p1[:, 0]
@@ -201,14 +212,17 @@ def fit_point_load_reference(
             g = model.flexibility(x[ok], [a])[:, 0]
             basis = np.stack([g, np.ones_like(g)], axis=1) if with_offset else g[:, None]
             coef, *_ = np.linalg.lstsq(basis, v, rcond=None)
+            if coef[0] < 0:  # the wire only pushes: the best P >= 0 is then P = 0
+                coef = np.array([0.0, v.mean()]) if with_offset else np.array([0.0])
             r = v - basis @ coef
             return float(r @ r), float(coef[0]), float(coef[1]) if with_offset else 0.0
 
         best = min(np.linspace(*a_range_m, 161), key=lambda a: solve(a)[0])
         step = (a_range_m[1] - a_range_m[0]) / 160
         lo, hi = max(a_range_m[0], best - step), min(a_range_m[1], best + step)
-        opt = scipy.optimize.minimize_scalar(lambda a: solve(a)[0], bounds=(lo, hi), method="bounded",
-                                             options={"xatol": 1e-9})
+        opt = scipy.optimize.minimize_scalar(
+            lambda a: solve(a)[0], bounds=(lo, hi), method="bounded", options={"xatol": 1e-9}
+        )
         r2, p, b = solve(opt.x)
         out[0][i], out[1][i], out[2][i], out[3][i] = p, opt.x, b, np.sqrt(r2 / ok.sum())
         counts[i] = ok.sum()

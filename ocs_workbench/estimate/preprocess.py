@@ -130,8 +130,12 @@ def clean_lasers(
 
 
 def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
-    """Grow True runs by ``margin`` samples on each side along axis 0."""
+    """Grow True runs by ``margin`` samples on each side along axis 0 (cumulative-sum window)."""
     if margin <= 0 or not mask.any():
         return mask.copy()
-    structure = np.ones((2 * margin + 1,) + (1,) * (mask.ndim - 1), dtype=bool)
-    return scipy.ndimage.binary_dilation(mask, structure=structure)
+    n = mask.shape[0]
+    c = np.concatenate([np.zeros((1, *mask.shape[1:]), dtype=np.int64), np.cumsum(mask, axis=0)])
+    idx = np.arange(n)
+    hi = np.minimum(idx + margin + 1, n)
+    lo = np.maximum(idx - margin, 0)
+    return (c[hi] - c[lo]) > 0

@@ -133,23 +133,47 @@ class StripModel:
         e[1::2] = 1.0
         return e
 
-    def interpolation(self, x_m: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Shape-function matrix N with u(x) = N @ dofs, shape (n_points, n_dof)."""
+    def hermite(self, x_m: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Element index and the 4 Hermite shape-function values at points.
+
+        Returns
+        -------
+        element : ndarray of int, shape (n_points,)
+            Points use DOFs ``2*element … 2*element+3``.
+        values : ndarray, shape (n_points, 4)
+        """
         x = np.atleast_1d(np.asarray(x_m, dtype=float))
         half = self.slider.length_m / 2
         if np.any(np.abs(x) > half * (1 + 1e-9)):
-            raise ModelError(f"point(s) {x[np.abs(x) > half].tolist()} m lie outside the strip ±{half:g} m")
+            raise ModelError(f"point(s) {x[np.abs(x) > half].tolist()[:5]} m lie outside the strip ±{half:g} m")
         nodes = self.nodes_x_m
         e = np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, len(nodes) - 2)
         h = nodes[e + 1] - nodes[e]
         s = (x - nodes[e]) / h
-        n = np.zeros((len(x), self.n_dof))
-        rows = np.arange(len(x))
-        n[rows, 2 * e] = 1 - 3 * s**2 + 2 * s**3
-        n[rows, 2 * e + 1] = h * (s - 2 * s**2 + s**3)
-        n[rows, 2 * e + 2] = 3 * s**2 - 2 * s**3
-        n[rows, 2 * e + 3] = h * (-(s**2) + s**3)
+        s2, s3 = s * s, s * s * s
+        values = np.stack([1 - 3 * s2 + 2 * s3, h * (s - 2 * s2 + s3), 3 * s2 - 2 * s3, h * (s3 - s2)], axis=1)
+        return e, values
+
+    def interpolation(self, x_m: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Shape-function matrix N with u(x) = N @ dofs, shape (n_points, n_dof)."""
+        e, values = self.hermite(x_m)
+        n = np.zeros((len(e), self.n_dof))
+        rows = np.arange(len(e))[:, None]
+        n[rows, 2 * e[:, None] + np.arange(4)] = values
         return n
+
+    def at_points(self, x_m: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """N(x) @ ``right`` without forming N: ``right`` (n_dof, k) → (n_points, k)."""
+        e, values = self.hermite(x_m)
+        dofs = 2 * e[:, None] + np.arange(4)
+        return np.einsum("ni,nik->nk", values, right[dofs])
+
+    def self_flexibility(self, x_m: np.ndarray) -> np.ndarray:
+        """G(x, x): deflection at each point under a unit load at that point, m/N, shape (n,)."""
+        e, values = self.hermite(x_m)
+        dofs = 2 * e[:, None] + np.arange(4)
+        block = self.compliance[dofs[:, :, None], dofs[:, None, :]]
+        return np.einsum("ni,nij,nj->n", values, block, values)
 
     def mode_shapes(self, x_m: Sequence[float] | np.ndarray, n_modes: int | None = None) -> np.ndarray:
         """Mass-normalised mode shapes at points, shape (n_points, n_modes), 1/sqrt(kg)."""

@@ -1,0 +1,403 @@
+"""Contact force, contact point, wire height and strip acceleration for a run, per frame mode.
+
+Method (see ``notes/physics.md``): the strip's deflection relative to its spring bases, with the
+d'Alembert inertia load and the modal damping force moved to the load side, equals the static
+response to the contact force,
+
+    v(x_L) + N_L K⁻¹ M Ψ c̈_abs + N_L K⁻¹ C Ψ ċ_rel = P · G(x_L, a)
+
+where Ψ are the first ``n_basis`` modes, c_abs / c_rel the strip's absolute / relative motion in
+them (least squares on the valid lasers), and G the FE Green's function. (P, a) follow from the
+point-load fit (:mod:`.pointload`). The frame modes differ only in where the spring bases are:
+
+- ``measured``: the frame lasers give the spring-base line b(x) (one laser: no roll);
+- ``fixed``: the tare window gives each laser's zero-load reading;
+- ``free``: unknown; a heave offset is fitted with (P, a) and the damping term uses the frame
+  height of a first pass.
+
+``transfer_matrix`` (fixed frame only) is the paper's P = Σᵢⱼ Mᵢⱼ Yⱼ with M = D⁻¹, quasi-static.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..config import Config
+from ..errors import ConfigError, ModelError
+from ..model.fe import StripModel
+from ..model.response import build_model
+from .filters import band_limited_acceleration, first_difference, lowpass, second_difference
+from .pointload import GreenTable, fit_point_load
+from .preprocess import CleanLasers, clean_lasers, dilate
+
+N_BASIS = 3  # heave, pitch, first bending: the modes whose inertia matters below ~200 Hz
+MIN_CONTACT_N = 5.0  # below this (20 Hz band) the contact point is undefined
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Everything the estimators give for one run, per input row.
+
+    Attributes
+    ----------
+    contact_force_N : ndarray, shape (n,)
+        Total contact force, wide band (``force_band_hz``), inertia included.
+    contact_force_stats_N : ndarray, shape (n,)
+        The same in the statistics band (``stats_band_hz``, 0–20 Hz).
+    contact_position_m : ndarray, shape (n,)
+        Contact point across the strip (stagger), statistics band; NaN without contact.
+    wire_height_m : ndarray, shape (n,)
+        Contact-wire height above rail at the contact point.
+    accel_m_s2 : ndarray, shape (n, n_lasers)
+        Band-limited vertical strip acceleration per laser (up positive); NaN where that laser was
+        not measured (with the filter's margin).
+    accel_max_m_s2 : ndarray, shape (n,)
+        Largest |acceleration| over the valid lasers.
+    valid : ndarray of bool, shape (n,)
+    force_raw_N, position_raw_m : ndarray, shape (n,)
+        Full-rate point-load fit (before band limits).
+    residual_rms_m : ndarray, shape (n,)
+    n_lasers_used : ndarray of int, shape (n,)
+    frame_line_m : ndarray, shape (n, 2)
+        Spring-base line height b(x) = b0 + b1·x (m, m/m) above rail.
+    spikes, dropouts : ndarray of int, shape (n_lasers,)
+        Samples removed as spikes / missing in the input, per laser.
+    diagnostics : dict
+        Estimator, bands, filters, conditioning, residuals, coverage — provenance.
+    """
+
+    contact_force_N: np.ndarray
+    contact_force_stats_N: np.ndarray
+    contact_position_m: np.ndarray
+    wire_height_m: np.ndarray
+    accel_m_s2: np.ndarray
+    accel_max_m_s2: np.ndarray
+    valid: np.ndarray
+    force_raw_N: np.ndarray
+    position_raw_m: np.ndarray
+    residual_rms_m: np.ndarray
+    n_lasers_used: np.ndarray
+    frame_line_m: np.ndarray
+    laser_height_m: np.ndarray
+    spikes: np.ndarray
+    dropouts: np.ndarray
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.contact_force_N)
+        for name in ("contact_position_m", "wire_height_m", "accel_max_m_s2", "valid", "force_raw_N"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"Estimate.{name} has {len(getattr(self, name))} rows, expected {n}")
+
+
+def _fill_rows(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Linear interpolation over rows where ``ok`` is False (per column), so filters can run."""
+    x = np.array(x, dtype=float, copy=True)
+    if ok.all():
+        return x
+    if not ok.any():
+        x[:] = 0.0
+        return x
+    idx = np.arange(len(x))
+    if x.ndim == 1:
+        return np.interp(idx, idx[ok], x[ok])
+    for j in range(x.shape[1]):
+        x[:, j] = np.interp(idx, idx[ok], x[ok, j])
+    return x
+
+
+def _basis_coordinates(values: np.ndarray, psi_l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares coordinates of each row of ``values`` (n, L; NaN = missing) in ``psi_l``
+    (L, k), grouped by laser pattern. Returns (coords (n, k), solved (n,) bool)."""
+    n, n_l = values.shape
+    k = psi_l.shape[1]
+    out = np.zeros((n, k))
+    ok = np.isfinite(values)
+    codes = ok @ (1 << np.arange(n_l))
+    solved = np.zeros(n, dtype=bool)
+    for code in np.unique(codes):
+        cols = np.flatnonzero((int(code) >> np.arange(n_l)) & 1)
+        if len(cols) < k:
+            continue
+        rows = np.flatnonzero(codes == code)
+        out[rows] = values[np.ix_(rows, cols)] @ np.linalg.pinv(psi_l[cols]).T
+        solved[rows] = True
+    return out, solved
+
+
+def _frame_line(cfg: Config, frame_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spring-base line (b0, b1) per row from the frame lasers; rows with none are not ok."""
+    xf = np.array([las.x_m for las in cfg.sensors.frame_laser])
+    ok = np.isfinite(frame_h)
+    line = np.full((len(frame_h), 2), np.nan)
+    line[:, 1] = 0.0
+    if len(xf) >= 2:
+        both = ok[:, 0] & ok[:, 1]
+        slope = (frame_h[:, 1] - frame_h[:, 0]) / (xf[1] - xf[0])
+        line[both, 1] = slope[both]
+        line[both, 0] = frame_h[both, 0] - slope[both] * xf[0]
+    for j in range(len(xf)):  # one frame laser left: assume no roll
+        alone = ok[:, j] & np.isnan(line[:, 0])
+        line[alone, 0] = frame_h[alone, j]
+    return line, np.isfinite(line[:, 0])
+
+
+def check_identifiable(cfg: Config, model: StripModel, min_independence: float = 1e-3) -> None:
+    """Raise :class:`ModelError` when the lasers cannot identify a point load (P, a) on the strip.
+
+    The fit's Jacobian columns ∂v/∂P = G(x_L, a) and ∂v/∂a ∝ ∂G/∂a (centred when the frame heave is
+    fitted too) must stay independent over the whole strip: the smallest to largest singular value
+    of the normalised pair is checked on a grid of contact positions.
+    """
+    mode = cfg.sensors.frame_mode
+    n_l = len(cfg.sensors.laser)
+    if mode == "free" and n_l < 4:
+        raise ModelError(
+            f"{cfg.source}: frame 'free' fits the force, the contact point and the unmeasured frame heave "
+            f"(3 unknowns per sample), which needs at least 4 strip lasers for a least-squares fit; got {n_l}"
+        )
+    half = cfg.slider.length_m / 2
+    a = np.linspace(-half, half, 81)
+    g, dg = GreenTable(model, cfg.sensors.laser_x_m).with_slope(a)
+    if mode == "free":
+        g, dg = g - g.mean(axis=1, keepdims=True), dg - dg.mean(axis=1, keepdims=True)
+    worst, where = np.inf, 0.0
+    for i in range(len(a)):
+        ng, nd = np.linalg.norm(g[i]), np.linalg.norm(dg[i])
+        if ng == 0 or nd == 0:
+            ratio = 0.0
+        else:
+            sv = np.linalg.svd(np.stack([g[i] / ng, dg[i] / nd], axis=1), compute_uv=False)
+            ratio = sv[-1] / sv[0]
+        if ratio < worst:
+            worst, where = ratio, a[i]
+    if worst < min_independence:
+        raise ModelError(
+            f"{cfg.source}: the strip lasers at {list(cfg.sensors.laser_x_m)} m cannot tell the force from the "
+            f"contact point near x = {where:+.3f} m (independence {worst:.1e} < {min_independence:g}); "
+            "spread the lasers across the strip"
+        )
+
+
+def estimate_run(
+    time_s: np.ndarray,
+    laser_range_m: np.ndarray,
+    frame_range_m: np.ndarray,
+    cfg: Config,
+    *,
+    model: StripModel | None = None,
+) -> Estimate:
+    """Run the configured estimator on a run's laser ranges.
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (n,)
+        Seconds, strictly increasing, nominally uniform; the sampling rate is derived from it.
+    laser_range_m : ndarray, shape (n, n_lasers)
+        Range from the laser plane up to the strip underside, m, offsets applied; NaN = dropout.
+    frame_range_m : ndarray, shape (n, n_frame)
+        Frame lasers (spring-base line), m; ``(n, 0)`` when not measured.
+    cfg : Config
+    model : StripModel, optional
+        Reuse a built model (must be the FE model of ``cfg``).
+    """
+    est_cfg, det = cfg.estimation, cfg.detection
+    n = laser_range_m.shape[0]
+    if n < 8:
+        raise ModelError(f"a run needs at least 8 samples to estimate, got {n}")
+    fs = 1.0 / float(np.median(np.diff(time_s)))
+    mode = cfg.sensors.frame_mode
+    estimator = est_cfg.estimator
+    if estimator == "auto":
+        estimator = "point_load"
+    if estimator == "transfer_matrix" and mode != "fixed":
+        raise ConfigError(
+            f"{cfg.source} [estimation].estimator: 'transfer_matrix' (the paper's P = ΣMY) is valid only "
+            f"with a fixed frame; this run's frame is '{mode}' (frame heave would read as force)"
+        )
+    if model is None:
+        if cfg.model.kind != "fe":
+            raise ConfigError(f"{cfg.source} [model].kind: estimators need the 'fe' model, got '{cfg.model.kind}'")
+        model = build_model(cfg)
+    check_identifiable(cfg, model)
+    h0 = cfg.sensors.base_height_m
+    x_l = np.asarray(cfg.sensors.laser_x_m)
+    bridge = round(est_cfg.max_bridge_s * fs)
+    clean = clean_lasers(
+        laser_range_m,
+        spike_threshold=est_cfg.spike_threshold_mm / 1000,
+        mad_factor=est_cfg.spike_mad_factor,
+        max_bridge_samples=bridge,
+    )
+    y = h0 + clean.values  # strip underside height above rail, m, (n, L)
+
+    # spring bases: v = b(x_L) − y (down-positive deflection relative to the unloaded strip)
+    row_ok = np.ones(n, dtype=bool)
+    if mode == "measured":
+        fclean = clean_lasers(
+            frame_range_m,
+            spike_threshold=est_cfg.spike_threshold_mm / 1000,
+            mad_factor=est_cfg.spike_mad_factor,
+            max_bridge_samples=bridge,
+        )
+        line, frame_ok = _frame_line(cfg, h0 + fclean.values)
+        row_ok &= frame_ok
+        v = line[:, :1] + line[:, 1:] * x_l[None, :] - y
+    elif mode == "fixed":
+        window = cfg.sensors.tare_window_s
+        if window is None:
+            raise ConfigError(f"{cfg.source} [sensors].tare_window_s: frame 'fixed' needs a zero-load tare window")
+        tare = (time_s >= window[0]) & (time_s <= window[1])
+        if tare.sum() < 2:
+            raise ModelError(f"tare window {list(window)} s holds {tare.sum()} samples; need at least 2")
+        y0 = np.nanmedian(y[tare], axis=0)
+        coef = np.polyfit(x_l, y0, 1)  # unloaded strip line (laser mounting residuals kept in y0)
+        line = np.tile([coef[1], coef[0]], (n, 1))
+        v = y0[None, :] - y
+    else:
+        line = np.zeros((n, 2))
+        v = -y
+
+    psi = model.modes[:, :N_BASIS]
+    psi_l = model.interpolation(x_l) @ psi
+    c_abs, abs_ok = _basis_coordinates(-y, psi_l)
+    band = min(est_cfg.force_band_hz, 0.45 * fs)
+    c_abs_dd = second_difference(lowpass(_fill_rows(c_abs, abs_ok), fs, band, est_cfg.filter_order), fs)
+    kinv_l = model.interpolation(x_l) @ model.compliance  # (L, n_dof)
+    inertia_l = kinv_l @ model.mass @ psi  # (L, k): static response to a unit modal inertia load
+    damping_l = kinv_l @ model.damping_matrix() @ psi
+    table = GreenTable(model, x_l)
+    half = cfg.slider.length_m / 2
+    a_range = (-half, half)
+    with_offset = mode == "free"
+    min_lasers = 4 if with_offset else 3
+
+    def solve(v_rel: np.ndarray | None):
+        vs = v + c_abs_dd @ inertia_l.T
+        if v_rel is not None:
+            c_rel, rel_ok = _basis_coordinates(v_rel, psi_l)
+            c_rel_d = first_difference(lowpass(_fill_rows(c_rel, rel_ok), fs, band, est_cfg.filter_order), fs)
+            vs = vs + c_rel_d @ damping_l.T
+        vs[~row_ok] = np.nan
+        if estimator == "transfer_matrix":
+            return _transfer_matrix(model, x_l, vs)
+        return fit_point_load(
+            vs,
+            table,
+            with_offset=with_offset,
+            a_range_m=a_range,
+            n_grid=41 if with_offset else 11,
+            n_iter=6 if with_offset else 2,
+            min_lasers=min_lasers,
+        )
+
+    if mode == "free":
+        first = solve(None)
+        b0 = -_fill_rows(first.offset_m, np.isfinite(first.force_N))
+        line = np.stack([b0, np.zeros(n)], axis=1)
+        fit = solve(line[:, :1] - y)
+        line[:, 0] = -_fill_rows(fit.offset_m, np.isfinite(fit.force_N))
+    else:
+        fit = solve(v)
+
+    solved = np.isfinite(fit.force_N)
+    order = est_cfg.filter_order
+    p_raw = _fill_rows(fit.force_N, solved)
+    a_raw = _fill_rows(fit.position_m, solved)
+    p_wide = lowpass(p_raw, fs, min(est_cfg.force_band_hz, 0.45 * fs), order)
+    stats_band = min(est_cfg.stats_band_hz, 0.45 * fs)
+    p_stats = lowpass(p_raw, fs, stats_band, order)
+    moment = lowpass(p_raw * a_raw, fs, stats_band, order)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a_stats = np.where(p_stats > MIN_CONTACT_N, moment / p_stats, np.nan)
+    a_stats = np.clip(a_stats, -half, half)
+    # margin the filters smear an unsolved row over
+    margin = math.ceil(2.0 * fs / stats_band)
+    valid = ~dilate(~solved, margin) if not solved.all() else solved.copy()
+
+    # strip underside at the contact point: b(a) − [P·G(a,a) − inertia(a) − damping(a)]
+    a_eval = np.where(np.isfinite(a_stats), a_stats, 0.0)
+    g_aa = model.self_flexibility(a_eval)
+    inertia_a = np.einsum("nk,nk->n", model.at_points(a_eval, model.compliance @ model.mass @ psi), c_abs_dd)
+    v_a = p_wide * g_aa - inertia_a
+    b_a = line[:, 0] + line[:, 1] * a_eval
+    wire = b_a - v_a + cfg.sensors.strip_height_m
+    wire = np.where(np.isfinite(a_stats), wire, np.nan)
+
+    # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape
+    y_fit = line[:, :1] + line[:, 1:] * x_l[None, :] - (p_raw[:, None] * table(a_raw) - c_abs_dd @ inertia_l.T)
+    missing = ~np.isfinite(y) | clean.bridged
+    y_fill = np.where(missing, y_fit, y)
+    y_fill = np.where(np.isfinite(y_fill), y_fill, _fill_rows(y_fill, np.isfinite(y_fill).all(axis=1)))
+    a_band = min(det.accel_band_hz, 0.45 * fs)
+    accel = band_limited_acceleration(y_fill, fs, a_band, order)
+    acc_margin = math.ceil(2.0 * fs / a_band)
+    accel[dilate(missing, acc_margin)] = np.nan
+    mag = np.where(np.isfinite(accel), np.abs(accel), -1.0)
+    accel_max = mag.max(axis=1)
+    accel_max[accel_max < 0] = np.nan
+
+    diag = {
+        "estimator": estimator,
+        "frame_mode": mode,
+        "fs_hz": fs,
+        "force_band_hz": float(min(est_cfg.force_band_hz, 0.45 * fs)),
+        "stats_band_hz": float(stats_band),
+        "accel_band_hz": float(a_band),
+        "filter": f"zero-phase Butterworth order {order} (forward-backward), central differences",
+        "inertia_basis_modes": N_BASIS,
+        "residual_rms_um_median": float(np.nanmedian(fit.residual_rms_m) * 1e6) if solved.any() else None,
+        "rows_solved_pct": float(100.0 * solved.mean()),
+        "rows_valid_pct": float(100.0 * valid.mean()),
+        "spikes_removed": int(clean.spike.sum()),
+        "samples_bridged": int(clean.bridged.sum()),
+        "samples_missing": int(clean.missing.sum()),
+    }
+    return Estimate(
+        contact_force_N=p_wide,
+        contact_force_stats_N=p_stats,
+        contact_position_m=a_stats,
+        wire_height_m=wire,
+        accel_m_s2=-accel,  # heights are up-positive already; sign kept up-positive
+        accel_max_m_s2=accel_max,
+        valid=valid,
+        force_raw_N=fit.force_N,
+        position_raw_m=fit.position_m,
+        residual_rms_m=fit.residual_rms_m,
+        n_lasers_used=fit.n_lasers,
+        frame_line_m=line,
+        laser_height_m=y,
+        spikes=clean.spike.sum(axis=0),
+        dropouts=clean.dropout.sum(axis=0),
+        diagnostics=diag,
+    )
+
+
+def _transfer_matrix(model: StripModel, x_l: np.ndarray, vs: np.ndarray):
+    """The paper's estimator: F = D⁻¹ Y at the laser positions, P = ΣF, a = Σ F x / P."""
+    from .pointload import PointLoadFit
+
+    n, n_l = vs.shape
+    force = np.full(n, np.nan)
+    pos = np.full(n, np.nan)
+    ok = np.isfinite(vs)
+    codes = ok @ (1 << np.arange(n_l))
+    for code in np.unique(codes):
+        cols = np.flatnonzero((int(code) >> np.arange(n_l)) & 1)
+        if len(cols) < 3:
+            continue
+        rows = np.flatnonzero(codes == code)
+        m = np.linalg.inv(model.flexibility(x_l[cols], x_l[cols]))
+        f = vs[np.ix_(rows, cols)] @ m.T
+        force[rows] = f.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pos[rows] = (f @ x_l[cols]) / force[rows]
+    counts = np.where(np.isfinite(force), ok.sum(axis=1), 0)
+    return PointLoadFit(force, pos, np.zeros(n), np.zeros(n), counts)
+
+
+__all__ = ["CleanLasers", "Estimate", "estimate_run"]

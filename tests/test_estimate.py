@@ -1,0 +1,241 @@
+"""Estimators: fast kernels against slow twins, and simulate → estimate round trips.
+
+Tolerances are the estimator issue's targets (physics notes measured tighter on prototypes):
+measured frame at 10 µm noise: force ≤ 0.5 % rms of the mean (0–20 Hz), ≤ 3 % (0–200 Hz),
+stagger ≤ 5 mm rms, height ≤ 2 mm rms; free frame at 1 µm: force ≤ 1 % (0–20 Hz); fixed rig:
+110 N at −0.25 m within 0.2 %, every hold within 0.5 %.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.ndimage
+
+from ocs_workbench.config import config_from_dict, load_config
+from ocs_workbench.errors import ConfigError, ModelError
+from ocs_workbench.estimate.estimator import check_identifiable, estimate_run
+from ocs_workbench.estimate.filters import band_limited_acceleration, lowpass
+from ocs_workbench.estimate.pointload import GreenTable, fit_point_load, fit_point_load_reference
+from ocs_workbench.estimate.preprocess import clean_lasers, dilate
+from ocs_workbench.model.response import build_model
+from ocs_workbench.simulate import simulate_lab_run, simulate_run
+
+
+@pytest.fixture(scope="module")
+def default_cfg():
+    return load_config("configs/default.toml")
+
+
+def _with(cfg, section, **kw):
+    return dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), **kw)})
+
+
+def _inputs(cfg, sim):
+    c = sim.columns
+    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
+    if cfg.sensors.frame_mode == "measured":
+        frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
+    else:
+        frames = np.zeros((len(lasers), 0))
+    return c["time_s"], lasers, frames
+
+
+def _rms(x):
+    return float(np.sqrt(np.nanmean(np.square(x))))
+
+
+# ---------------------------------------------------------------- kernels against references
+
+
+def test_green_table_matches_model_flexibility(default_cfg):
+    model = build_model(default_cfg)
+    table = GreenTable(model, default_cfg.sensors.laser_x_m)
+    a = np.linspace(-0.5, 0.5, 333)
+    np.testing.assert_allclose(table(a), model.flexibility(default_cfg.sensors.laser_x_m, a).T, rtol=1e-12, atol=1e-18)
+    g, dg = table.with_slope(a)
+    eps = 1e-6
+    inner = np.abs(a) < 0.49
+    fd = (table(a[inner] + eps) - table(a[inner] - eps)) / (2 * eps)
+    np.testing.assert_allclose(g, table(a), rtol=1e-15)
+    np.testing.assert_allclose(dg[inner], fd, rtol=1e-5, atol=1e-6 * np.abs(dg).max())
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_point_load_fit_matches_slow_reference(default_cfg, with_offset):
+    model = build_model(default_cfg)
+    x = default_cfg.sensors.laser_x_m
+    rng = np.random.default_rng(4)
+    n = 60
+    a = rng.uniform(-0.45, 0.45, n)
+    p = rng.uniform(30, 350, n)
+    v = p[:, None] * model.flexibility(x, a).T + rng.normal(0, 3e-6, (n, len(x))) + 0.02 * with_offset
+    v[::7, 1] = np.nan  # a dropout pattern
+    v[3, :3] = np.nan  # too few lasers: unsolved
+    fast = fit_point_load(v, GreenTable(model, x), with_offset=with_offset, a_range_m=(-0.5, 0.5), n_grid=41, n_iter=6)
+    slow = fit_point_load_reference(v, model, x, with_offset=with_offset, a_range_m=(-0.5, 0.5))
+    ok = np.isfinite(slow.force_N) & (fast.n_lasers >= (4 if with_offset else 3))
+    assert np.isnan(fast.force_N[3]) and fast.n_lasers[3] == 0
+    np.testing.assert_allclose(fast.force_N[ok], slow.force_N[ok], rtol=1e-6)
+    np.testing.assert_allclose(fast.position_m[ok], slow.position_m[ok], atol=1e-7)
+
+
+def test_noiseless_static_loads_are_recovered_exactly(default_cfg):
+    model = build_model(default_cfg)
+    x = default_cfg.sensors.laser_x_m
+    a = np.linspace(-0.49, 0.49, 500)
+    p = np.linspace(20, 400, 500)
+    fit = fit_point_load(
+        p[:, None] * model.flexibility(x, a).T, GreenTable(model, x), with_offset=False, a_range_m=(-0.5, 0.5)
+    )
+    np.testing.assert_allclose(fit.force_N, p, rtol=1e-9)
+    np.testing.assert_allclose(fit.position_m, a, atol=1e-9)
+
+
+def test_dilate_matches_binary_dilation():
+    rng = np.random.default_rng(0)
+    mask = rng.random((500, 3)) > 0.98
+    ref = scipy.ndimage.binary_dilation(mask, structure=np.ones((2 * 4 + 1, 1), bool))
+    np.testing.assert_array_equal(dilate(mask, 4), ref)
+
+
+def test_spikes_removed_but_common_fast_motion_kept():
+    rng = np.random.default_rng(1)
+    n = 4000
+    base = 0.1 + 1e-3 * np.sin(np.arange(n) / 200)[:, None] + rng.normal(0, 3e-6, (n, 5))
+    base[1000:1003] += 4e-3  # all lasers move at once: a genuine fast motion, not a spike
+    x = base.copy()
+    x[500, 2] += 5e-3
+    x[2500, 0] -= 3e-3
+    x[3000:3004, 4] = np.nan  # a short gap: bridged
+    x[3500 : 3200 + 600, 1] = np.nan  # a long gap: kept
+    clean = clean_lasers(x, spike_threshold=1e-3, mad_factor=8, max_bridge_samples=10)
+    assert set(zip(*np.nonzero(clean.spike), strict=True)) == {(500, 2), (2500, 0)}
+    assert clean.bridged[3000:3004, 4].all() and np.isfinite(clean.values[3000:3004, 4]).all()
+    assert np.isnan(clean.values[3500:3800, 1]).all()
+    np.testing.assert_allclose(clean.values[500, 2], base[500, 2], atol=2e-5)
+
+
+def test_band_limited_acceleration_of_a_sine():
+    fs = 5000.0
+    t = np.arange(20000) / fs
+    y = 1e-3 * np.sin(2 * np.pi * 40 * t)
+    acc = band_limited_acceleration(y, fs, 200.0)
+    want = -((2 * np.pi * 40) ** 2) * y
+    np.testing.assert_allclose(acc[2000:-2000], want[2000:-2000], atol=0.01 * np.abs(want).max())
+
+
+# ---------------------------------------------------------------- round trips
+
+
+@pytest.fixture(scope="module")
+def measured_run(default_cfg):
+    return simulate_run(default_cfg, length_m=250, speed_kmh=160, seed=11, noise_um=10, dropouts=False, spikes=False)
+
+
+def _force_errors(sim, est):
+    tr = sim.truth
+    fs = sim.fs_hz
+    p = tr["contact_force_N"]
+    sl = slice(int(0.3 * fs), -int(0.3 * fs))
+    mean = p.mean()
+    e20 = _rms(est.contact_force_stats_N[sl] - lowpass(p, fs, 20.0)[sl]) / mean
+    e200 = _rms(est.contact_force_N[sl] - lowpass(p, fs, 200.0)[sl]) / mean
+    return e20, e200, sl
+
+
+def test_round_trip_measured_frame(default_cfg, measured_run):
+    sim = measured_run
+    est = estimate_run(*_inputs(default_cfg, sim), default_cfg)
+    e20, e200, sl = _force_errors(sim, est)
+    assert e20 < 0.005 and e200 < 0.03, (e20, e200)
+    tr = sim.truth
+    contact = lowpass(tr["contact_force_N"], sim.fs_hz, 20.0)[sl] > 20
+    stagger = est.contact_position_m[sl][contact] - tr["contact_position_m"][sl][contact]
+    height = est.wire_height_m[sl][contact] - tr["wire_height_m"][sl][contact]
+    assert _rms(stagger) < 0.005 and _rms(height) < 0.002, (_rms(stagger), _rms(height))
+    assert est.valid.all()
+    assert est.diagnostics["estimator"] == "point_load" and est.diagnostics["accel_band_hz"] == 200.0
+    acc = est.accel_max_m_s2[sl] - tr["accel_max_m_s2"][sl]
+    assert _rms(acc) < 10.0
+
+
+def test_dirty_data_moves_force_statistics_less_than_half_percent(default_cfg, measured_run):
+    clean = estimate_run(*_inputs(default_cfg, measured_run), default_cfg)
+    dirty_sim = simulate_run(
+        default_cfg, length_m=250, speed_kmh=160, seed=11, noise_um=10, dropout_rate_hz=2.0, spike_rate_hz=5.0
+    )
+    assert dirty_sim.truth["dropout"].any() and dirty_sim.truth["spike"].any()
+    dirty = estimate_run(*_inputs(default_cfg, dirty_sim), default_cfg)
+    for stat in (np.mean, np.std, np.max):
+        a, b = stat(clean.contact_force_stats_N), stat(dirty.contact_force_stats_N)
+        assert abs(b / a - 1) < 0.005, (stat.__name__, a, b)
+    # no spike in the acceleration: it never exceeds the truth's largest by more than 10 %
+    assert np.nanmax(dirty.accel_max_m_s2) < 1.1 * dirty_sim.truth["accel_max_m_s2"].max() + 20
+    assert dirty.diagnostics["spikes_removed"] > 0
+
+
+def test_round_trip_free_frame(default_cfg):
+    cfg = _with(default_cfg, "sensors", frame_mode="free")
+    sim = simulate_run(cfg, length_m=200, speed_kmh=160, seed=5, noise_um=1, dropouts=False, spikes=False)
+    est = estimate_run(*_inputs(cfg, sim), cfg)
+    e20, _, sl = _force_errors(sim, est)
+    assert e20 < 0.01, e20
+    contact = lowpass(sim.truth["contact_force_N"], sim.fs_hz, 20.0)[sl] > 20
+    stagger = est.contact_position_m[sl][contact] - sim.truth["contact_position_m"][sl][contact]
+    assert _rms(stagger) < 0.005
+
+
+@pytest.mark.parametrize("estimator", ["point_load", "transfer_matrix"])
+def test_fixed_rig_recovers_paper_loads(estimator):
+    cfg = load_config("configs/paper-section5.toml")
+    cfg = _with(cfg, "estimation", estimator=estimator)
+    holds = [
+        (110.0, -0.25, 1.0, 3.0),
+        (150.0, -0.4, 4.0, 6.0),
+        (150.0, -0.2, 7.0, 9.0),
+        (80.0, 0.0, 10.0, 12.0),
+        (200.0, 0.3, 13.0, 15.0),
+    ]
+    sim = simulate_lab_run(cfg, holds, noise_um=1.0, seed=3)
+    est = estimate_run(*_inputs(cfg, sim), cfg)
+    t = sim.columns["time_s"]
+    for force, x, start, end in holds:
+        w = (t > start + 0.6) & (t < end - 0.1)
+        err = np.mean(est.contact_force_stats_N[w]) / force - 1
+        assert abs(err) < (0.002 if (force, x) == (110.0, -0.25) else 0.005), (force, x, err)
+        assert abs(np.nanmean(est.contact_position_m[w]) - x) < 1e-3
+
+
+def test_transfer_matrix_refused_on_a_moving_frame(default_cfg, measured_run):
+    cfg = _with(default_cfg, "estimation", estimator="transfer_matrix")
+    with pytest.raises(ConfigError, match="valid only with a fixed frame; this run's frame is 'measured'"):
+        estimate_run(*_inputs(cfg, measured_run), cfg)
+
+
+def test_degenerate_geometry_is_a_config_error_that_says_why():
+    data = {
+        "slider": {
+            "length_m": 0.8,
+            "line_density_kg_m": 2.5,
+            "bending_stiffness_Nm2": 1720.0,
+            "spring_stiffness_N_m": 2500.0,
+            "spring_positions_m": [-0.4, 0.4],
+        },
+        "sensors": {
+            "base_height_m": 4.1,
+            "frame": "free",
+            "laser": [{"column": f"l{i}", "x_m": x} for i, x in enumerate([-0.4, 0.0, 0.4])],
+        },
+    }
+    cfg = config_from_dict(data)
+    with pytest.raises(ModelError, match="needs at least 4 strip lasers") as err:
+        check_identifiable(cfg, build_model(cfg))
+    assert err.value.exit_code == 2
+    data["sensors"]["frame"] = "fixed"
+    cfg = config_from_dict(data)
+    check_identifiable(cfg, build_model(cfg))  # three lasers identify (P, a) on a fixed frame
+    with pytest.raises(ModelError, match="cannot tell the force from the contact point"):
+        check_identifiable(cfg, build_model(cfg), min_independence=0.99)
