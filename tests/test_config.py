@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
@@ -128,3 +130,9 @@ def test_cli_config_error_is_one_line_exit_2(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "did you mean 'length_m'?" in lines[0]
     assert "Traceback" not in res.output
+
+
+def test_packaged_default_config_is_the_shipped_one():
+    from ocs_workbench.data import default_config_path
+
+    assert default_config_path().read_bytes() == Path("configs/default.toml").read_bytes()

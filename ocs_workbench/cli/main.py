@@ -6,7 +6,7 @@ from __future__ import annotations
 import typer
 
 from .. import __version__
-from . import model_cmd
+from . import model_cmd, simulate_cmd
 from .common import STATE
 
 app = typer.Typer(
@@ -37,6 +37,7 @@ def _root(
 
 
 app.command("model")(model_cmd.model)
+app.command("simulate")(simulate_cmd.simulate)
 
 
 def main() -> None:

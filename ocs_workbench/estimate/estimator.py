@@ -64,8 +64,8 @@ class Estimate:
     n_lasers_used : ndarray of int, shape (n,)
     frame_line_m : ndarray, shape (n, 2)
         Spring-base line height b(x) = b0 + b1·x (m, m/m) above rail.
-    spikes, dropouts : ndarray of int, shape (n_lasers,)
-        Samples removed as spikes / missing in the input, per laser.
+    spike_mask, dropout_mask : ndarray of bool, shape (n, n_lasers)
+        Samples removed as spikes / missing in the input.
     diagnostics : dict
         Estimator, bands, filters, conditioning, residuals, coverage — provenance.
     """
@@ -83,9 +83,19 @@ class Estimate:
     n_lasers_used: np.ndarray
     frame_line_m: np.ndarray
     laser_height_m: np.ndarray
-    spikes: np.ndarray
-    dropouts: np.ndarray
+    spike_mask: np.ndarray
+    dropout_mask: np.ndarray
     diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def spikes(self) -> np.ndarray:
+        """Samples removed as spikes, per laser, shape (n_lasers,)."""
+        return self.spike_mask.sum(axis=0)
+
+    @property
+    def dropouts(self) -> np.ndarray:
+        """Samples missing (NaN/inf) in the input, per laser, shape (n_lasers,)."""
+        return self.dropout_mask.sum(axis=0)
 
     def __post_init__(self) -> None:
         n = len(self.contact_force_N)
@@ -371,8 +381,8 @@ def estimate_run(
         n_lasers_used=fit.n_lasers,
         frame_line_m=line,
         laser_height_m=y,
-        spikes=clean.spike.sum(axis=0),
-        dropouts=clean.dropout.sum(axis=0),
+        spike_mask=clean.spike,
+        dropout_mask=clean.dropout,
         diagnostics=diag,
     )
 

@@ -1,0 +1,73 @@
+"""``ocsw simulate``: a synthetic track run with its ground truth."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from ..errors import UsageError
+from .common import cli_errors, info
+
+
+def _chainages(text: str | None, what: str) -> list[float] | None:
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    try:
+        return [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"--{what}: expected comma-separated chainages in m, got {text!r}") from None
+
+
+def simulate(
+    out: Path = typer.Argument(..., help="Output run file (.parquet); truth, masts and events go beside it."),
+    config: Path = typer.Option(None, "--config", "-c", help="Config TOML (default: the packaged default.toml)."),
+    length_m: float = typer.Option(None, "--length-m", help="Run length, m (default [simulation] length_m)."),
+    speed_kmh: float = typer.Option(None, "--speed-kmh", help="Speed, km/h (default [simulation] speed_kmh)."),
+    fs_hz: float = typer.Option(None, "--fs-hz", help="Sampling rate, Hz (default [simulation] fs_hz)."),
+    seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same bytes."),
+    noise_um: float = typer.Option(None, "--noise-um", help="Laser noise, um rms (default [simulation] noise_um)."),
+    hard_spots: str = typer.Option(None, "--hard-spots", help='Hard-spot chainages, e.g. "120,840.5" ("" = none).'),
+    contact_losses: str = typer.Option(None, "--contact-losses", help='Contact-loss chainages ("" = none).'),
+    direction: int = typer.Option(1, "--direction", help="1: increasing chainage, -1: decreasing."),
+    no_dirt: bool = typer.Option(False, "--no-dirt", help="No laser dropouts or spikes."),
+) -> None:
+    """Write a synthetic track run (contract §1) with <stem>.truth.parquet, .masts.csv and .events.json."""
+    with cli_errors():
+        from ..config import load_config
+        from ..data import default_config_path
+        from ..simulate import write_simulation
+
+        if direction not in (1, -1):
+            raise UsageError(f"--direction: must be 1 or -1, got {direction}")
+        cfg = load_config(config if config is not None else default_config_path())
+        show = sys.stderr.isatty()
+
+        def progress(done: int, total: int) -> None:
+            if show:
+                width = 30
+                filled = int(width * done / max(total, 1))
+                sys.stderr.write(f"\rsimulating [{'#' * filled}{'.' * (width - filled)}] {100 * done / total:5.1f}%")
+                if done >= total:
+                    sys.stderr.write("\n")
+                sys.stderr.flush()
+
+        paths = write_simulation(
+            out,
+            cfg,
+            length_m=length_m,
+            speed_kmh=speed_kmh,
+            fs_hz=fs_hz,
+            seed=seed,
+            noise_um=noise_um,
+            hard_spots=_chainages(hard_spots, "hard-spots"),
+            contact_losses=_chainages(contact_losses, "contact-losses"),
+            direction=direction,
+            dropouts=not no_dirt,
+            spikes=not no_dirt,
+            progress=progress,
+        )
+        for kind, path in paths.items():
+            info(f"wrote {kind}: {path}")

@@ -1,0 +1,99 @@
+"""Roof lasers: heights to ranges, Gaussian noise, dropout bursts and single-sample spikes.
+
+A laser at height ``h0`` (``[sensors] base_height_m``) aimed at a surface at height ``z`` reads
+``1000·(z − h0) − offset_mm`` (the config's ``offset_mm`` is *added* to a reading to bring the
+lasers to one plane).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def heights_to_ranges_mm(z_m: np.ndarray, base_height_m: float, offsets_mm: np.ndarray) -> np.ndarray:
+    """Noiseless ranges, mm, shape of ``z_m`` (n, n_lasers)."""
+    return 1000.0 * (z_m - base_height_m) - offsets_mm[None, :]
+
+
+@dataclass(frozen=True)
+class Dropout:
+    laser: int  # index into the simulator's laser list (strip lasers, then frame lasers)
+    start: int  # first output sample
+    length: int  # samples
+
+
+@dataclass(frozen=True)
+class Spike:
+    laser: int
+    sample: int
+    amplitude_mm: float
+
+
+@dataclass(frozen=True)
+class DirtPlan:
+    """Every dropout and spike of a run, drawn up front (so blocks are independent of block size)."""
+
+    dropouts: tuple[Dropout, ...] = ()
+    spikes: tuple[Spike, ...] = ()
+
+
+def plan_dirt(
+    rng: np.random.Generator,
+    n_samples: int,
+    fs_hz: float,
+    n_lasers: int,
+    *,
+    dropouts: bool = True,
+    spikes: bool = True,
+    dropout_rate_hz: float = 0.2,
+    dropout_range_s: tuple[float, float] = (0.005, 0.05),
+    spike_rate_hz: float = 0.5,
+    spike_range_mm: tuple[float, float] = (2.0, 8.0),
+    margin_s: float = 0.5,
+) -> DirtPlan:
+    """Random dropout bursts (one laser at a time, never overlapping) and spikes.
+
+    Nothing is placed within ``margin_s`` of either end of the run.
+    """
+    duration = n_samples / fs_hz
+    lo, hi = int(margin_s * fs_hz), n_samples - int(margin_s * fs_hz)
+    drops: list[Dropout] = []
+    if dropouts and hi > lo and dropout_rate_hz > 0:
+        t = margin_s + rng.exponential(1.0 / dropout_rate_hz)
+        while t < duration - margin_s:
+            length = max(1, round(rng.uniform(*dropout_range_s) * fs_hz))
+            start = int(t * fs_hz)
+            if start + length < hi:
+                drops.append(Dropout(int(rng.integers(n_lasers)), start, length))
+            t += length / fs_hz + 0.05 + rng.exponential(1.0 / dropout_rate_hz)
+    sp: list[Spike] = []
+    if spikes and hi > lo and spike_rate_hz > 0:
+        count = rng.poisson(spike_rate_hz * (hi - lo) / fs_hz)
+        samples = np.sort(rng.choice(np.arange(lo, hi), size=min(count, hi - lo), replace=False))
+        for s in samples:
+            amp = rng.uniform(*spike_range_mm) * (1.0 if rng.random() < 0.5 else -1.0)
+            sp.append(Spike(int(rng.integers(n_lasers)), int(s), float(amp)))
+    return DirtPlan(tuple(drops), tuple(sp))
+
+
+def apply_dirt(ranges_mm: np.ndarray, row0: int, plan: DirtPlan) -> tuple[np.ndarray, np.ndarray]:
+    """Apply the planned dropouts (NaN) and spikes to the block starting at output row ``row0``.
+
+    Returns the flags ``(dropout, spike)`` for the block's rows (any laser), each shape (n,).
+    """
+    n = ranges_mm.shape[0]
+    drop = np.zeros(n, dtype=bool)
+    spike = np.zeros(n, dtype=bool)
+    for d in plan.dropouts:
+        a, b = max(d.start - row0, 0), min(d.start + d.length - row0, n)
+        if a < b:
+            ranges_mm[a:b, d.laser] = np.nan
+            drop[a:b] = True
+    for s in plan.spikes:
+        i = s.sample - row0
+        if 0 <= i < n:
+            ranges_mm[i, s.laser] += s.amplitude_mm
+            spike[i] = True
+    return drop, spike
