@@ -66,6 +66,9 @@ class Estimate:
         Spring-base line height b(x) = b0 + b1·x (m, m/m) above rail.
     spike_mask, dropout_mask : ndarray of bool, shape (n, n_lasers)
         Samples removed as spikes / missing in the input.
+    dynamic_modal : ndarray, shape (n, N_BASIS)
+        q_dyn = c̈_abs/ω² + 2ζ ċ_rel/ω: the static-equivalent deflection of the inertia and damping
+        loads in the first modes (its shape at x is Ψ(x)·q_dyn); :func:`fitted_shape` needs it.
     diagnostics : dict
         Estimator, bands, filters, conditioning, residuals, coverage — provenance.
     """
@@ -85,6 +88,7 @@ class Estimate:
     laser_height_m: np.ndarray
     spike_mask: np.ndarray
     dropout_mask: np.ndarray
+    dynamic_modal: np.ndarray
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -137,6 +141,44 @@ def _basis_coordinates(values: np.ndarray, psi_l: np.ndarray) -> tuple[np.ndarra
         out[rows] = values[np.ix_(rows, cols)] @ np.linalg.pinv(psi_l[cols]).T
         solved[rows] = True
     return out, solved
+
+
+def shape_basis(model: StripModel, x_l: np.ndarray, k: int = 4) -> np.ndarray:
+    """A smooth basis for the strip's shape at the lasers: [1, x] and the principal bending shapes
+    of a point load anywhere on the strip (after the rigid part is removed), shape (L, k)."""
+    half = model.slider.length_m / 2
+    g = GreenTable(model, x_l)(np.linspace(-half, half, 101)).T  # (L, 101)
+    rigid = np.stack([np.ones_like(x_l), x_l], axis=1)
+    q, _ = np.linalg.qr(rigid)
+    bend = g - q @ (q.T @ g)
+    u, _, _ = np.linalg.svd(bend, full_matrices=False)
+    return np.concatenate([rigid, u[:, : max(k - 2, 0)]], axis=1)[:, :k]
+
+
+def fill_missing_lasers(values: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Fill NaN lasers of each row from the valid ones through a shape basis (L, k), so that
+    quantities derived from all lasers do not jump when the set of valid lasers changes.
+
+    Rows are grouped by pattern; with fewer valid lasers than ``k`` the basis is truncated; rows
+    with fewer than 2 valid lasers stay NaN.
+    """
+    out = values.copy()
+    n_l = values.shape[1]
+    ok = np.isfinite(values)
+    codes = ok @ (1 << np.arange(n_l))
+    full = (1 << n_l) - 1
+    for code in np.unique(codes):
+        if code == full:
+            continue
+        cols = np.flatnonzero((int(code) >> np.arange(n_l)) & 1)
+        miss = np.flatnonzero(~((int(code) >> np.arange(n_l)) & 1).astype(bool))
+        k = min(basis.shape[1], len(cols))
+        if k < 2:
+            continue
+        rows = np.flatnonzero(codes == code)
+        coef = values[np.ix_(rows, cols)] @ np.linalg.pinv(basis[cols, :k]).T
+        out[np.ix_(rows, miss)] = coef @ basis[miss, :k].T
+    return out
 
 
 def _frame_line(cfg: Config, frame_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,12 +316,16 @@ def estimate_run(
 
     psi = model.modes[:, :N_BASIS]
     psi_l = model.interpolation(x_l) @ psi
-    c_abs, abs_ok = _basis_coordinates(-y, psi_l)
+    basis = shape_basis(model, x_l)
+    y_filled = fill_missing_lasers(y, basis)  # for the modal motion only; the fit uses measured lasers
+    c_abs, abs_ok = _basis_coordinates(-y_filled, psi_l)
     band = min(est_cfg.force_band_hz, 0.45 * fs)
     c_abs_dd = second_difference(lowpass(_fill_rows(c_abs, abs_ok), fs, band, est_cfg.filter_order), fs)
-    kinv_l = model.interpolation(x_l) @ model.compliance  # (L, n_dof)
-    inertia_l = kinv_l @ model.mass @ psi  # (L, k): static response to a unit modal inertia load
-    damping_l = kinv_l @ model.damping_matrix() @ psi
+    # K⁻¹ M Ψ = Ψ diag(1/ω²) and K⁻¹ C Ψ = Ψ diag(2ζ/ω) (modal damping): the inertia and damping
+    # loads' static response is Ψ·q_dyn with q_dyn = c̈_abs/ω² + 2ζ ċ_rel/ω, per sample (n, k)
+    omega = model.omega_rad_s[:N_BASIS]
+    zeta = cfg.slider.damping_ratio
+    q_inertia = c_abs_dd / omega**2
     table = GreenTable(model, x_l)
     half = cfg.slider.length_m / 2
     a_range = (-half, half)
@@ -287,15 +333,18 @@ def estimate_run(
     min_lasers = 4 if with_offset else 3
 
     def solve(v_rel: np.ndarray | None):
-        vs = v + c_abs_dd @ inertia_l.T
+        q_dyn = q_inertia.copy()
         if v_rel is not None:
-            c_rel, rel_ok = _basis_coordinates(v_rel, psi_l)
+            c_rel, rel_ok = _basis_coordinates(fill_missing_lasers(v_rel, basis), psi_l)
             c_rel_d = first_difference(lowpass(_fill_rows(c_rel, rel_ok), fs, band, est_cfg.filter_order), fs)
-            vs = vs + c_rel_d @ damping_l.T
+            q_dyn += c_rel_d * (2 * zeta / omega)
+        if estimator == "transfer_matrix":  # the paper's method as published: quasi-static
+            q_dyn[:] = 0.0
+        vs = v + q_dyn @ psi_l.T
         vs[~row_ok] = np.nan
         if estimator == "transfer_matrix":
-            return _transfer_matrix(model, x_l, vs)
-        return fit_point_load(
+            return _transfer_matrix(model, x_l, vs), q_dyn
+        fit = fit_point_load(
             vs,
             table,
             with_offset=with_offset,
@@ -304,15 +353,16 @@ def estimate_run(
             n_iter=6 if with_offset else 2,
             min_lasers=min_lasers,
         )
+        return fit, q_dyn
 
     if mode == "free":
-        first = solve(None)
+        first, _ = solve(None)
         b0 = -_fill_rows(first.offset_m, np.isfinite(first.force_N))
         line = np.stack([b0, np.zeros(n)], axis=1)
-        fit = solve(line[:, :1] - y)
+        fit, q_dyn = solve(line[:, :1] - y)
         line[:, 0] = -_fill_rows(fit.offset_m, np.isfinite(fit.force_N))
     else:
-        fit = solve(v)
+        fit, q_dyn = solve(v)
 
     solved = np.isfinite(fit.force_N)
     order = est_cfg.filter_order
@@ -332,14 +382,13 @@ def estimate_run(
     # strip underside at the contact point: b(a) − [P·G(a,a) − inertia(a) − damping(a)]
     a_eval = np.where(np.isfinite(a_stats), a_stats, 0.0)
     g_aa = model.self_flexibility(a_eval)
-    inertia_a = np.einsum("nk,nk->n", model.at_points(a_eval, model.compliance @ model.mass @ psi), c_abs_dd)
-    v_a = p_wide * g_aa - inertia_a
+    v_a = p_wide * g_aa - np.einsum("nk,nk->n", model.at_points(a_eval, psi), q_dyn)
     b_a = line[:, 0] + line[:, 1] * a_eval
     wire = b_a - v_a + cfg.sensors.strip_height_m
     wire = np.where(np.isfinite(a_stats), wire, np.nan)
 
     # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape
-    y_fit = line[:, :1] + line[:, 1:] * x_l[None, :] - (p_raw[:, None] * table(a_raw) - c_abs_dd @ inertia_l.T)
+    y_fit = line[:, :1] + line[:, 1:] * x_l[None, :] - (p_raw[:, None] * table(a_raw) - q_dyn @ psi_l.T)
     missing = ~np.isfinite(y) | clean.bridged
     y_fill = np.where(missing, y_fit, y)
     y_fill = np.where(np.isfinite(y_fill), y_fill, _fill_rows(y_fill, np.isfinite(y_fill).all(axis=1)))
@@ -383,8 +432,36 @@ def estimate_run(
         laser_height_m=y,
         spike_mask=clean.spike,
         dropout_mask=clean.dropout,
+        dynamic_modal=q_dyn,
         diagnostics=diag,
     )
+
+
+def fitted_shape(est: Estimate, model: StripModel, rows: np.ndarray, x_m: np.ndarray) -> np.ndarray:
+    """The strip underside's fitted height along the strip for selected rows.
+
+    y(x) = b(x) − [P·G(x, a) − Ψ(x)·q_dyn] with the full-rate point-load fit (P, a), the spring-base
+    line b and the inertia and damping correction; NaN for rows the fit did not solve.
+
+    Parameters
+    ----------
+    rows : ndarray of int, shape (k,)
+    x_m : ndarray, shape (n_points,)
+        Positions across the strip, m.
+
+    Returns
+    -------
+    ndarray, shape (k, n_points), m above rail
+    """
+    rows = np.asarray(rows)
+    x = np.asarray(x_m, dtype=float)
+    table = GreenTable(model, x)
+    p = est.force_raw_N[rows]
+    a = np.where(np.isfinite(est.position_raw_m[rows]), est.position_raw_m[rows], 0.0)
+    dyn = est.dynamic_modal[rows] @ model.mode_shapes(x, N_BASIS).T
+    line = est.frame_line_m[rows]
+    y = line[:, :1] + line[:, 1:] * x[None, :] - (p[:, None] * table(a) - dyn)
+    return y
 
 
 def _transfer_matrix(model: StripModel, x_l: np.ndarray, vs: np.ndarray):
