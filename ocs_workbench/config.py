@@ -166,7 +166,7 @@ class DetectionConfig:
 
     hard_spot_accel_m_s2: float = 490.0  # 50 g, Chinese practice
     accel_band_hz: float = 200.0  # zero-phase Butterworth low-pass that defines the acceleration
-    contact_loss_force_N: float = 0.0  # force at or below this counts as loss of contact
+    contact_loss_force_N: float = 5.0  # at or below this (full-rate fit, clipped at 0) the strip has lost contact
     contact_loss_min_s: float = 0.005  # EN 50317: arcs counted from 5 ms
     force_high_N: float = 350.0  # EN 50119 / EN 50367 local force limit
     stagger_max_m: float = 0.4  # typical national rule below 200 km/h (0.3 m above)
@@ -191,6 +191,7 @@ class LimitsConfig:
     mean_force_a: float = 0.00047  # Fm band: a·v² + lower ... a·v² + upper (v in km/h)
     mean_force_lower_N: float = 60.0
     mean_force_upper_N: float = 90.0
+    mean_force_min_speed_kmh: float = 200.0  # the EN 50367 / TSI band is defined above 200 km/h
     sigma_max_ratio: float = 0.3  # σ_max = 0.3·Fm
     contact_loss_max_pct: float = 0.2  # NQ ≤ 0.2 % (≥ 250 km/h)
     coverage_min_pct: float = 90.0  # a section with less valid data is itself an event

@@ -20,7 +20,7 @@ import numpy as np
 from . import __version__
 from .config import Config, load_config
 from .detect.events import ALARM_KINDS, SEVERITIES, Event, assign_spans, detect_alarms, quality_events, rank
-from .detect.sections import SectionInputs, force_statistics, section_statistics, span_statistics
+from .detect.sections import SectionInputs, force_statistics, section_index, section_statistics, span_statistics
 from .estimate.estimator import Estimate, estimate_run
 from .io.masts import Masts, read_masts
 from .io.reader import STANDSTILL_KMH, Run, read_run
@@ -167,7 +167,7 @@ def analyze(
     spans = span_statistics(inputs, cfg, list(mast_table.ids), mast_table.chainage_m) if mast_table else []
     for sec in sections:
         if sec["coverage_pct"] < cfg.limits.coverage_min_pct and sec["n_rows"]:
-            rows = np.flatnonzero(np.floor(run.chainage_m / cfg.sections.length_m) == sec["section"])
+            rows = np.flatnonzero(section_index(run.chainage_m, cfg.sections.length_m) == sec["section"])
             k = int(rows[len(rows) // 2])
             quality.append(
                 Event(

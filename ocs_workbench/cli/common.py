@@ -45,3 +45,11 @@ def info(message: str, level: int = 0) -> None:
     """Print a progress or summary line on stderr unless ``-q`` asked for less."""
     if STATE["verbosity"] >= level:
         typer.echo(message, err=True)
+
+
+def progress_printer():
+    """A step reporter for long work: step names on stderr when it is a terminal or with ``-v``."""
+    show = sys.stderr.isatty() or STATE["verbosity"] >= 1
+    if STATE["verbosity"] < 0 or not show:
+        return None
+    return lambda step: typer.echo(f"ocsw: {step} ...", err=True)

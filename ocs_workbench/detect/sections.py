@@ -95,8 +95,17 @@ def _checks(s: dict[str, Any], cfg: Config) -> dict[str, dict[str, Any]]:
         checks[name] = {"value": value, "min": lo, "max": hi, "pass": ok, "standard": standard}
 
     if s["mean_N"] is not None and not math.isnan(s["speed_kmh"]):
-        lo, hi = mean_force_band_N(cfg, s["speed_kmh"])
-        add("mean_force", s["mean_N"], lo, hi, lim.standard)
+        if s["speed_kmh"] >= lim.mean_force_min_speed_kmh:
+            lo, hi = mean_force_band_N(cfg, s["speed_kmh"])
+            add("mean_force", s["mean_N"], lo, hi, lim.standard)
+        else:  # not applicable below the band's speed range: reported, not judged
+            checks["mean_force"] = {
+                "value": s["mean_N"],
+                "min": None,
+                "max": None,
+                "pass": None,
+                "standard": f"{lim.standard} (defined >= {lim.mean_force_min_speed_kmh:g} km/h)",
+            }
         add("std_force", s["std_N"], None, lim.sigma_max_ratio * s["mean_N"], lim.standard)
         add("stat_min_force", s["stat_min_N"], 0.0, None, lim.standard)
     add("max_force", s["force_max_wide_N"], None, det.force_high_N, det.standard)
@@ -109,11 +118,20 @@ def _checks(s: dict[str, Any], cfg: Config) -> dict[str, dict[str, Any]]:
     return checks
 
 
+def section_index(chainage_m: np.ndarray, length_m: float) -> np.ndarray:
+    """Section number of each row: floor(chainage / length), except that a run ending exactly on a
+    section boundary does not open a section of one row there."""
+    c = np.asarray(chainage_m, dtype=float)
+    lo = math.floor(float(np.min(c)) / length_m)
+    hi = max(lo, math.ceil(float(np.max(c)) / length_m) - 1)
+    return np.clip(np.floor(c / length_m), lo, hi).astype(np.int64)
+
+
 def section_statistics(d: SectionInputs, cfg: Config) -> list[dict[str, Any]]:
     """Statistics per ``[sections] length_m`` of line, numbered from the section holding the
     run's lowest chainage; sections are listed in increasing chainage whatever the direction."""
+    idx = section_index(d.chainage_m, cfg.sections.length_m)
     length = cfg.sections.length_m
-    idx = np.floor(d.chainage_m / length).astype(np.int64)
     out = []
     for k in np.unique(idx):
         sel = idx == k

@@ -1,0 +1,84 @@
+"""``ocsw analyze``: the main job — estimate, detect and write the outputs of one run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from ..detect.events import SEVERITIES
+from .common import cli_errors, info, progress_printer
+
+FAIL_LEVELS = ("never", *SEVERITIES)
+
+
+def analyze(
+    run: Path = typer.Argument(..., help="Track-run Parquet file (contract §1)."),
+    config: Path = typer.Option(None, "--config", "-c", help="Config TOML (default: the packaged default.toml)."),
+    out_dir: Path = typer.Option(Path("recordings"), "--out-dir", "-o", help="Directory for the outputs."),
+    masts: Path = typer.Option(None, "--masts", help="Mast table (CSV or Parquet: mast_id, chainage_m)."),
+    fail_on: str = typer.Option(
+        "never", "--fail-on", help=f"Exit 1 when an event at or above this severity is found: {', '.join(FAIL_LEVELS)}."
+    ),
+    no_recording: bool = typer.Option(False, "--no-recording", help="Skip the Rerun recording."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+) -> None:
+    """Analyse RUN: contact force, stagger, wire height, hard spots along chainage; write
+    <stem>.rrd, <stem>.results.parquet, <stem>.events.csv and <stem>.summary.json into OUT_DIR."""
+    with cli_errors():
+        result, paths = run_analysis(run, config, out_dir, masts, fail_on, recording=not no_recording)
+    _report(result, paths, as_json)
+    raise typer.Exit(result.exit_code(fail_on))
+
+
+def run_analysis(run, config, out_dir, masts, fail_on, *, recording=True, stem=None):
+    """Shared by ``analyze`` and ``demo``: validate options, analyse, write the outputs."""
+    from ..config import load_config
+    from ..data import default_config_path
+    from ..errors import UsageError
+    from ..errors import suggest as _suggest
+    from ..pipeline import analyze as _analyze
+    from ..sinks.outputs import write_outputs
+
+    if fail_on not in FAIL_LEVELS:
+        raise UsageError(
+            f"--fail-on: must be one of {list(FAIL_LEVELS)}, got {fail_on!r}{_suggest(fail_on, FAIL_LEVELS)}"
+        )
+    cfg = load_config(config if config is not None else default_config_path())
+    result = _analyze(run, cfg, masts=masts, progress=progress_printer())
+    info("writing outputs", level=1)
+    paths = write_outputs(result, out_dir, stem or Path(run).stem, recording=recording)
+    return result, paths
+
+
+def _report(result, paths, as_json: bool) -> None:
+    from ..sinks.files import jsonable
+
+    s = result.summary
+    if as_json:
+        out = dict(s)
+        out["outputs"] = {k: str(p) for k, p in paths.items()}
+        typer.echo(json.dumps(jsonable(out), indent=2))
+        return
+    f = s["force"]
+    counts = s["event_counts"]["by_kind"]
+    alarms = {
+        k: v
+        for k, v in counts.items()
+        if k in ("hard_spot", "contact_loss", "force_high", "stagger_high", "height_low", "height_high")
+    }
+    lines = [
+        f"analysed {s['header']['input']}: {s['header']['rows']} rows at {s['header']['fs_hz']:.0f} Hz, "
+        f"chainage {s['header']['chainage_start_m']:.1f} -> {s['header']['chainage_end_m']:.1f} m",
+        f"  force (0-20 Hz): mean {f['mean_N']:.1f} N, sigma {f['std_N']:.1f} N, max {f['max_N']:.1f} N, "
+        f"min {f['min_N']:.1f} N, contact loss {f['contact_loss_pct']:.3f} %"
+        if f["mean_N"] is not None
+        else "  force: no valid rows",
+        f"  alarms: {', '.join(f'{k} {v}' for k, v in sorted(alarms.items())) or 'none'}; "
+        f"valid rows {s['coverage']['valid_pct']:.2f} %",
+        f"  sections: {sum(not sec['pass'] for sec in s['sections'])} of {len(s['sections'])} fail a limit",
+    ]
+    lines += [f"  wrote {p}" for p in paths.values()]
+    for line in lines:
+        info(line, level=0)
