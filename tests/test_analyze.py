@@ -183,13 +183,10 @@ def test_bad_inputs_through_the_cli(run_files, tmp_path):
     _one_line_error(runner.invoke(app, ["analyze", str(run_files["run"]), "-c", str(bad_cfg)]), 2, "did you mean")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere; the read-only dir is simulated below")
-def test_unwritable_output_directory(run_files, tmp_path):  # pragma: no cover - not as root
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o500)
-    res = CliRunner().invoke(app, ["analyze", str(run_files["run"]), "-o", str(ro), "--no-recording"])
-    _one_line_error(res, 3, "not writable")
+def test_unwritable_output_directory(run_files):
+    """/proc refuses new entries even for root: a real unwritable location."""
+    res = CliRunner().invoke(app, ["analyze", str(run_files["run"]), "-o", "/proc/ocsw-out", "--no-recording"])
+    _one_line_error(res, 3, "cannot create output directory")
 
 
 def test_output_directory_that_is_a_file_leaves_nothing_behind(run_files, tmp_path):
