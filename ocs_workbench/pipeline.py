@@ -1,65 +1,130 @@
-"""read → preprocess → estimate → detect → statistics: the analysis of one run, pure (no output).
+"""read → preprocess → estimate → detect → statistics: the analysis of one run, pure (no files).
 
-:func:`analyze` returns an :class:`AnalysisResult` holding the same content as the output files;
-:mod:`ocs_workbench.sinks` writes them. Each step records its name and parameters (provenance).
+The run streams in blocks of rows. Each block is estimated together with ``overlap`` rows of its
+neighbours on both sides (enough for every zero-phase filter to forget the block's edges), then
+cut back to its own rows, so the results are the same as for the whole run at once. Detection
+keeps only raw runs per block and statistics only sums and extremes per section, so memory does
+not grow with the run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block.
+
+:func:`analyze` returns an :class:`AnalysisResult`; with ``keep_rows=True`` (the default for
+runs that fit) it also holds the per-row run and estimate.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import platform
 import time
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from . import __version__
 from .config import Config, load_config
-from .detect.events import ALARM_KINDS, SEVERITIES, Event, assign_spans, detect_alarms, quality_events, rank
-from .detect.sections import SectionInputs, force_statistics, section_index, section_statistics, span_statistics
-from .estimate.estimator import Estimate, estimate_run
+from .detect.events import (
+    ALARM_KINDS,
+    SEVERITIES,
+    Event,
+    RawRun,
+    assign_spans,
+    detect_alarms_block,
+    finalize,
+    loss_rows,
+    quality_runs_block,
+    rank,
+    time_gap_events,
+)
+from .detect.sections import StatsAccumulator, force_statistics_from, section_index
+from .errors import ModelError
+from .estimate.estimator import Estimate, check_identifiable, estimate_run, tare_ranges
 from .io.masts import Masts, read_masts
-from .io.reader import STANDSTILL_KMH, Run, read_run
+from .io.reader import STANDSTILL_KMH, Run, derived_speed_kmh, iter_run_blocks, peek_run
 from .model.response import build_model, response_matrices
 
-Progress = Callable[[str], None]
+#: Rows per block when streaming (a multiple of the spike detector's noise chunk).
+DEFAULT_BLOCK_ROWS = 1 << 18
+#: Runs up to this many rows are analysed in one block.
+ONE_BLOCK_ROWS = 1 << 20
+#: Overlap on each side, in seconds of the lowest band's filter memory (rounded up to 8192 rows).
+OVERLAP_S = 1.5
+
+Progress = Callable[[str, int, int], None]
 
 
-@dataclass(frozen=True, eq=False)
-class AnalysisResult:
-    """One analysed run: the run, its estimate, events (ranked), statistics and the summary."""
+@dataclass(frozen=True)
+class Block:
+    """One block of an analysed run: its rows of the input and of the estimate."""
 
+    row_offset: int
     run: Run
-    config: Config
     estimate: Estimate
-    events: list[Event]
-    sections: list[dict[str, Any]]
-    spans: list[dict[str, Any]]
-    summary: dict[str, Any]
-    masts: Masts | None = None
-    contact_loss: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    moving: np.ndarray
 
     def results_columns(self) -> dict[str, np.ndarray]:
-        """The ``results.parquet`` columns (contract §4 first, then extras), one row per input row."""
-        e = self.estimate
+        """The ``results.parquet`` columns for these rows (contract §4 first, then extras)."""
+        e, r = self.estimate, self.run
         return {
-            "time_s": self.run.time_s,
-            "chainage_m": self.run.chainage_m,
+            "time_s": r.time_s,
+            "chainage_m": r.chainage_m,
             "contact_force_N": e.contact_force_N,
             "contact_position_m": e.contact_position_m,
             "wire_height_m": e.wire_height_m,
             "accel_max_m_s2": e.accel_max_m_s2,
             "valid": e.valid,
             "contact_force_stats_N": e.contact_force_stats_N,
-            "speed_kmh": self.run.speed_kmh,
-            "contact_loss": self.contact_loss,
+            "speed_kmh": r.speed_kmh,
             "fit_residual_um": e.residual_rms_m * 1e6,
             "lasers_used": e.n_lasers_used.astype(np.int8),
         }
+
+
+class BlockSink(Protocol):
+    """Receives every block of a streamed analysis, then the finished result."""
+
+    def add_block(self, block: Block, context: AnalysisContext) -> None: ...
+
+    def close(self, result: AnalysisResult) -> None: ...
+
+    def abort(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class AnalysisContext:
+    """What sinks may need beside the rows: config, model, run header."""
+
+    config: Config
+    model: Any
+    n_rows: int
+    fs_hz: float
+    run_path: str
+    masts: Masts | None
+
+
+@dataclass(frozen=True, eq=False)
+class AnalysisResult:
+    """One analysed run: events (ranked), statistics and the summary; with ``keep_rows`` also
+    the per-row ``run`` and ``estimate`` (else ``None``)."""
+
+    config: Config
+    events: list[Event]
+    sections: list[dict[str, Any]]
+    spans: list[dict[str, Any]]
+    summary: dict[str, Any]
+    masts: Masts | None = None
+    run: Run | None = None
+    estimate: Estimate | None = None
+    moving: np.ndarray | None = None
+
+    def results_columns(self) -> dict[str, np.ndarray]:
+        """The ``results.parquet`` columns of the whole run (needs ``keep_rows``)."""
+        if self.run is None or self.estimate is None or self.moving is None:
+            raise ValueError("this result was streamed without keeping its rows")
+        return Block(0, self.run, self.estimate, self.moving).results_columns()
 
     def exit_code(self, fail_on: str) -> int:
         """1 when an event at or above ``fail_on`` (a severity, or ``never``) was found."""
@@ -81,12 +146,52 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def _concat_runs(parts: Sequence[Run]) -> Run:
+    """One Run from consecutive blocks (quality of the first; used for overlap windows)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return dataclasses.replace(
+        first, time_s=cat("time_s"), chainage_m=cat("chainage_m"), speed_kmh=cat("speed_kmh"),
+        laser_range_m=cat("laser_range_m"), frame_range_m=cat("frame_range_m"), extra={},
+    )  # fmt: skip
+
+
+def _slice_run(run: Run, sl: slice, row_offset: int) -> Run:
+    return dataclasses.replace(
+        run, time_s=run.time_s[sl], chainage_m=run.chainage_m[sl], speed_kmh=run.speed_kmh[sl],
+        laser_range_m=run.laser_range_m[sl], frame_range_m=run.frame_range_m[sl], row_offset=row_offset, extra={},
+    )  # fmt: skip
+
+
+def _windows(blocks: Iterator[Run], overlap: int) -> Iterator[tuple[Run, Run, int]]:
+    """(extended block, core block, core start within extended) with ``overlap`` rows each side."""
+    prev: Run | None = None
+    cur = next(blocks, None)
+    nxt = next(blocks, None)
+    while cur is not None:
+        parts, start = [], 0
+        if prev is not None and overlap:
+            tail = _slice_run(prev, slice(max(prev.n_samples - overlap, 0), None), prev.row_offset)
+            parts.append(tail)
+            start = tail.n_samples
+        parts.append(cur)
+        if nxt is not None and overlap:
+            parts.append(_slice_run(nxt, slice(0, overlap), nxt.row_offset))
+        yield _concat_runs(parts), cur, start
+        prev, cur, nxt = cur, nxt, next(blocks, None)
+
+
 def analyze(
     run_path: str | Path,
     config: Config | str | Path,
     *,
     masts: str | Path | Masts | None = None,
     progress: Progress | None = None,
+    block_rows: int | None = None,
+    keep_rows: bool | None = None,
+    sinks: Sequence[BlockSink] = (),
 ) -> AnalysisResult:
     """Analyse one track run.
 
@@ -97,117 +202,213 @@ def analyze(
     config : Config or path to TOML
     masts : path or Masts, optional
         Mast table; events then name their span and statistics are also given per span.
-    progress : callable(str), optional
-        Told the name of each step as it starts.
-
-    Returns
-    -------
-    AnalysisResult
+    progress : callable(stage, rows_done, rows_total), optional
+    block_rows : int, optional
+        Rows per streamed block (rounded up to a multiple of 8192); default: one block for runs
+        up to 2^20 rows, else 2^18.
+    keep_rows : bool, optional
+        Keep the per-row run and estimate in the result (default: when the run is one block).
+    sinks : sequence of BlockSink
+        Told every block, then the result (e.g. the results-file and recording writers).
     """
-    say = progress or (lambda _msg: None)
+    say = progress or (lambda *_: None)
     cfg = config if isinstance(config, Config) else load_config(config)
     steps: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-
-    def done(name: str, **params: Any) -> None:
-        nonlocal t0
-        now = time.perf_counter()
-        steps.append({"step": name, "seconds": round(now - t0, 4), **params})
-        t0 = now
-
     mast_table = masts if isinstance(masts, Masts) or masts is None else read_masts(masts)
-    say("reading run")
-    run = read_run(run_path, cfg)
-    done("read", path=str(run_path), rows=run.n_samples, fs_hz=run.fs_hz)
-    say("building strip model")
+    header = peek_run(run_path, cfg)
+    n, fs = header.n_rows, header.fs_hz
+    chunk = 8192
+    if block_rows is None:
+        block_rows = n if n <= ONE_BLOCK_ROWS else DEFAULT_BLOCK_ROWS
+    block_rows = max(chunk, math.ceil(block_rows / chunk) * chunk)
+    overlap = 0 if block_rows >= n else min(block_rows, math.ceil(OVERLAP_S * fs / chunk) * chunk)
+    keep = (block_rows >= n) if keep_rows is None else keep_rows
     model = build_model(cfg)
+    check_identifiable(cfg, model)
     rm = response_matrices(model, cfg.sensors.laser_x_m)
-    done("model", kind=cfg.model.kind, n_elements=cfg.model.n_elements)
-    say(f"estimating ({cfg.sensors.frame_mode} frame, {run.n_samples} rows)")
-    est = estimate_run(run.time_s, run.laser_range_m, run.frame_range_m, cfg, model=model)
-    done("estimate", **est.diagnostics)
-    say("detecting events")
-    moving = run.speed_kmh >= STANDSTILL_KMH
-    alarms, loss = detect_alarms(
-        cfg,
-        chainage_m=run.chainage_m,
-        time_s=run.time_s,
-        valid=est.valid,
-        contact_force_N=est.contact_force_N,
-        force_raw_N=est.force_raw_N,
-        contact_position_m=est.contact_position_m,
-        wire_height_m=est.wire_height_m,
-        accel_max_m_s2=est.accel_max_m_s2,
-    )
-    quality = quality_events(
-        chainage_m=run.chainage_m,
-        time_s=run.time_s,
-        laser_columns=run.laser_columns or [las.column for las in cfg.sensors.laser],
-        dropout=est.dropout_mask,
-        spike=est.spike_mask,
-        valid=est.valid,
-        time_gaps=run.quality.time_gaps,
-        standstill=~moving,
-    )
-    done("detect", detection=dataclasses.asdict(cfg.detection))
-    say("section statistics")
-    inputs = SectionInputs(
-        chainage_m=run.chainage_m,
-        speed_kmh=run.speed_kmh,
-        force_stats_N=est.contact_force_stats_N,
-        force_wide_N=est.contact_force_N,
-        contact_position_m=est.contact_position_m,
-        wire_height_m=est.wire_height_m,
-        accel_max_m_s2=est.accel_max_m_s2,
-        valid=est.valid,
-        contact_loss=loss,
-        moving=moving,
-    )
-    sections = section_statistics(inputs, cfg)
-    spans = span_statistics(inputs, cfg, list(mast_table.ids), mast_table.chainage_m) if mast_table else []
-    for sec in sections:
-        if sec["coverage_pct"] < cfg.limits.coverage_min_pct and sec["n_rows"]:
-            rows = np.flatnonzero(section_index(run.chainage_m, cfg.sections.length_m) == sec["section"])
-            k = int(rows[len(rows) // 2])
-            quality.append(
-                Event(
-                    "low_coverage",
-                    sec["chainage_start_m"],
-                    sec["chainage_end_m"],
-                    float(run.chainage_m[k]),
-                    float(run.time_s[k]),
-                    sec["coverage_pct"],
-                    "%",
-                    cfg.limits.coverage_min_pct,
-                    "warning",
-                    time_start_s=float(run.time_s[rows[0]]),
-                    time_end_s=float(run.time_s[rows[-1]]),
-                    detail=f"section {sec['section']}",
-                )
-            )
-    events = alarms + quality
-    if mast_table:
-        events = assign_spans(events, list(mast_table.ids), mast_table.chainage_m)
-    events = rank(events)
-    done("statistics", section_length_m=cfg.sections.length_m, spans=len(spans))
+    ctx = AnalysisContext(cfg, model, n, fs, str(run_path), mast_table)
+    span_ch = mast_table.chainage_m if mast_table is not None else np.zeros(0)
 
-    use = est.valid & moving
-    unsolved = ~np.isfinite(est.force_raw_N)
-    summary = {
+    sections, spans, whole = StatsAccumulator(), StatsAccumulator(), StatsAccumulator()
+    raw: list[RawRun] = []
+    gap_rows: dict[int, tuple[float, float, float]] = {}
+    n_gaps = 0
+    kept: list[Block] = []
+    diagnostics: dict[str, Any] = {}
+    counts = {"solved": 0, "valid": 0, "moving": 0, "standstill": 0}
+    dropouts = np.zeros(len(cfg.sensors.laser), dtype=np.int64)
+    spikes = np.zeros(len(cfg.sensors.laser), dtype=np.int64)
+    tare = None
+    first_run: Run | None = None
+    t_start = time.perf_counter()
+    t_est = 0.0
+    done = 0
+    try:
+        for ext, core, start in _windows(iter_run_blocks(run_path, cfg, block_rows), overlap):
+            if first_run is None:
+                first_run = core
+                if cfg.sensors.frame_mode == "fixed":
+                    tare = tare_ranges(ext.time_s, ext.laser_range_m, cfg)
+            if ext.n_samples < 8:
+                raise ModelError(f"{run_path}: a block of {ext.n_samples} rows is too short to estimate")
+            t0 = time.perf_counter()
+            est_ext = estimate_run(ext.time_s, ext.laser_range_m, ext.frame_range_m, cfg, model=model, fs_hz=fs,
+                                   tare_m=tare, row_offset=ext.row_offset)  # fmt: skip
+            t_est += time.perf_counter() - t0
+            sl = slice(start, start + core.n_samples)
+            est = est_ext.slice(sl)
+            if core.speed_derived:
+                core = dataclasses.replace(core, speed_kmh=derived_speed_kmh(ext.time_s, ext.chainage_m)[sl])
+            moving = core.speed_kmh >= STANDSTILL_KMH
+            block = Block(core.row_offset, core, est, moving)
+            _accumulate(block, cfg, header, span_ch, sections, spans, whole)
+            raw += detect_alarms_block(
+                cfg, row_offset=core.row_offset, chainage_m=core.chainage_m, time_s=core.time_s, valid=est.valid,
+                contact_force_N=est.contact_force_N, force_raw_N=est.force_raw_N,
+                contact_position_m=est.contact_position_m, wire_height_m=est.wire_height_m,
+                accel_max_m_s2=est.accel_max_m_s2,
+            )  # fmt: skip
+            raw += quality_runs_block(
+                row_offset=core.row_offset, chainage_m=core.chainage_m, time_s=core.time_s,
+                laser_columns=core.laser_columns or [las.column for las in cfg.sensors.laser],
+                dropout=est.dropout_mask, spike=est.spike_mask, valid=est.valid, standstill=~moving,
+            )  # fmt: skip
+            n_gaps += core.quality.n_time_gaps
+            for row, gap in core.quality.time_gaps:
+                i = int(row) - core.row_offset
+                if 0 <= i < core.n_samples and len(gap_rows) < 1000:
+                    gap_rows[int(row)] = (float(core.chainage_m[i]), float(core.time_s[i]), float(gap))
+            diagnostics = est_ext.diagnostics
+            solved = np.isfinite(est.force_raw_N)
+            counts["solved"] += int(solved.sum())
+            counts["valid"] += int(est.valid.sum())
+            counts["moving"] += int((est.valid & moving).sum())
+            counts["standstill"] += int((~moving).sum())
+            dropouts += est.dropout_mask.sum(axis=0)
+            spikes += est.spike_mask.sum(axis=0)
+            for sink in sinks:
+                sink.add_block(block, ctx)
+            if keep:
+                kept.append(block)
+            done += core.n_samples
+            say("analysing", done, n)
+        steps.append({"step": "estimate+detect", "seconds": round(time.perf_counter() - t_start, 3),
+                      "estimate_seconds": round(t_est, 3), "block_rows": block_rows, "overlap_rows": overlap,
+                      **diagnostics})  # fmt: skip
+        dt = 1.0 / fs
+        events = finalize(raw, cfg, dt)
+        events += time_gap_events([(r, v[2]) for r, v in gap_rows.items()], {r: v[0] for r, v in gap_rows.items()},
+                                  {r: v[1] for r, v in gap_rows.items()})  # fmt: skip
+        _add_losses(loss_rows(raw, events), events, cfg, header, span_ch, sections, spans, whole)
+        section_list = _section_list(sections, cfg)
+        span_list = _span_list(spans, cfg, mast_table)
+        events += _low_coverage(section_list, cfg)
+        if mast_table is not None:
+            events = assign_spans(events, list(mast_table.ids), mast_table.chainage_m)
+        events = rank(events)
+        assert first_run is not None
+        summary = _summary(run_path, cfg, first_run, header, model, rm, diagnostics, whole, section_list, span_list,
+                           events, counts, n_gaps, dropouts, spikes, steps, mast_table)  # fmt: skip
+        result = AnalysisResult(cfg, events, section_list, span_list, summary, mast_table)
+        if keep:
+            run_all = _concat_runs([b.run for b in kept])
+            run_all = dataclasses.replace(run_all, quality=first_run.quality if len(kept) == 1 else run_all.quality)
+            est_all = _concat_estimates([b.estimate for b in kept])
+            result = dataclasses.replace(result, run=run_all, estimate=est_all,
+                                         moving=np.concatenate([b.moving for b in kept]))  # fmt: skip
+        for sink in sinks:
+            sink.close(result)
+        return result
+    except BaseException:
+        for sink in sinks:
+            sink.abort()
+        raise
+
+
+def _concat_estimates(parts: Sequence[Estimate]) -> Estimate:
+    if len(parts) == 1:
+        return parts[0]
+    kw = {}
+    for f in dataclasses.fields(Estimate):
+        v = getattr(parts[0], f.name)
+        kw[f.name] = np.concatenate([getattr(p, f.name) for p in parts]) if isinstance(v, np.ndarray) else v
+    return Estimate(**kw)
+
+
+def _span_key(chainage_m: np.ndarray, span_ch: np.ndarray) -> np.ndarray:
+    if len(span_ch) < 2:
+        return np.full(len(chainage_m), -1)
+    k = np.searchsorted(span_ch, chainage_m, side="right") - 1
+    return np.where((k >= 0) & (k < len(span_ch) - 1), k, -1)
+
+
+def _accumulate(block: Block, cfg: Config, header, span_ch, sections, spans, whole) -> None:
+    e, r = block.estimate, block.run
+    cols = {"speed_kmh": r.speed_kmh, "force_stats_N": e.contact_force_stats_N, "force_wide_N": e.contact_force_N,
+            "contact_position_m": e.contact_position_m, "wire_height_m": e.wire_height_m,
+            "accel_max_m_s2": e.accel_max_m_s2, "valid": e.valid, "moving": block.moving}  # fmt: skip
+    key = section_index(r.chainage_m, cfg.sections.length_m, header.chainage_min_m, header.chainage_max_m)
+    sections.add(key, **cols)
+    spans.add(_span_key(r.chainage_m, span_ch), **cols)
+    whole.add(np.zeros(len(r.time_s), dtype=np.int64), **cols)
+
+
+def _add_losses(ranges, events, cfg, header, span_ch, sections, spans, whole) -> None:
+    """Contact-loss rows into the run, section and span sums (by each loss's peak chainage)."""
+    peak_c = {ev.row_peak: ev.chainage_peak_m for ev in events if ev.kind == "contact_loss"}
+    for a, b, peak in ranges:
+        c = np.array([peak_c[peak]])
+        whole.add_loss(0, b - a)
+        key = section_index(c, cfg.sections.length_m, header.chainage_min_m, header.chainage_max_m)
+        sections.add_loss(int(key[0]), b - a)
+        k = int(_span_key(c, span_ch)[0])
+        if k >= 0:
+            spans.add_loss(k, b - a)
+
+
+def _section_list(acc: StatsAccumulator, cfg: Config) -> list[dict[str, Any]]:
+    length = cfg.sections.length_m
+    return [{"section": k, "chainage_start_m": k * length, "chainage_end_m": (k + 1) * length, **acc.result(k, cfg)}
+            for k in sorted(acc.accs)]  # fmt: skip
+
+
+def _span_list(acc: StatsAccumulator, cfg: Config, masts: Masts | None) -> list[dict[str, Any]]:
+    if masts is None:
+        return []
+    ids, ch = masts.ids, masts.chainage_m
+    return [{"span": f"{ids[k]}-{ids[k + 1]}", "chainage_start_m": float(ch[k]), "chainage_end_m": float(ch[k + 1]),
+             **acc.result(k, cfg)} for k in sorted(acc.accs)]  # fmt: skip
+
+
+def _low_coverage(sections: list[dict[str, Any]], cfg: Config) -> list[Event]:
+    out = []
+    for sec in sections:
+        if sec["n_rows"] and sec["coverage_pct"] < cfg.limits.coverage_min_pct:
+            mid = 0.5 * (sec["chainage_start_m"] + sec["chainage_end_m"])
+            out.append(Event("low_coverage", sec["chainage_start_m"], sec["chainage_end_m"], mid, float("nan"),
+                             sec["coverage_pct"], "%", cfg.limits.coverage_min_pct, "warning",
+                             detail=f"section {sec['section']}"))  # fmt: skip
+    return out
+
+
+def _summary(run_path, cfg, first: Run, header, model, rm, diag, whole, sections, spans, events, counts, n_gaps,
+             dropouts, spikes, steps, masts) -> dict[str, Any]:  # fmt: skip
+    n = header.n_rows
+    laser_cols = first.laser_columns or tuple(las.column for las in cfg.sensors.laser)
+    return {
         "header": {
             "input": str(run_path),
-            "input_sha256": run.sha256,
-            "rows": run.n_samples,
-            "fs_hz": run.fs_hz,
-            "direction": run.direction,
-            "chainage_start_m": float(run.chainage_m[0]),
-            "chainage_end_m": float(run.chainage_m[-1]),
-            "duration_s": float(run.time_s[-1] - run.time_s[0]),
-            "metadata": {f"ocsw.{k}": v for k, v in run.metadata.items()},
+            "input_sha256": first.sha256,
+            "rows": n,
+            "fs_hz": header.fs_hz,
+            "direction": 1 if header.chainage_last_m >= header.chainage_first_m else -1,
+            "chainage_start_m": header.chainage_first_m,
+            "chainage_end_m": header.chainage_last_m,
+            "metadata": {f"ocsw.{k}": v for k, v in first.metadata.items()},
             "config_path": cfg.source,
             "config": cfg.to_dict(),
             "software": _versions(),
-            "masts": mast_table.path if mast_table else None,
+            "masts": masts.path if masts else None,
         },
         "model": {
             "kind": cfg.model.kind,
@@ -215,11 +416,8 @@ def analyze(
             "cond_D": rm.cond,
             "force_noise_N_per_um": rm.noise_gain_N_per_um,
         },
-        "estimator": est.diagnostics,
-        "force": {
-            "band_hz": [0.0, est.diagnostics["stats_band_hz"]],
-            **force_statistics(est.contact_force_stats_N[use], loss[use]),
-        },
+        "estimator": diag,
+        "force": {"band_hz": [0.0, diag.get("stats_band_hz")], **force_statistics_from(whole, 0)},
         "sections": sections,
         "spans": spans,
         "event_counts": {
@@ -230,23 +428,21 @@ def analyze(
         "thresholds": {
             "detection": dataclasses.asdict(cfg.detection),
             "limits": dataclasses.asdict(cfg.limits),
-            "accel_filter": f"{est.diagnostics['filter']}, low-pass {est.diagnostics['accel_band_hz']:g} Hz",
-            "force_filter": f"{est.diagnostics['filter']}, low-pass {est.diagnostics['force_band_hz']:g} Hz",
+            "accel_filter": f"{diag.get('filter')}, low-pass {diag.get('accel_band_hz')} Hz",
+            "force_filter": f"{diag.get('filter')}, low-pass {diag.get('force_band_hz')} Hz",
         },
         "coverage": {
-            "rows": run.n_samples,
-            "valid_pct": float(100.0 * est.valid.mean()),
-            "used_for_statistics_pct": float(100.0 * use.mean()),
+            "rows": n,
+            "valid_pct": 100.0 * counts["valid"] / n,
+            "used_for_statistics_pct": 100.0 * counts["moving"] / n,
             "unusable_rows_by_reason": {
-                "too_few_lasers_or_frame": int(unsolved.sum()),
-                "filter_margin_of_unusable": int((~est.valid & ~unsolved).sum()),
-                "standstill": int((~moving).sum()),
+                "too_few_lasers_or_frame": n - counts["solved"],
+                "filter_margin_of_unusable": counts["solved"] - counts["valid"],
+                "standstill": counts["standstill"],
             },
-            "laser_dropout_samples": dict(zip(run.laser_columns, est.dropouts.tolist(), strict=False)),
-            "laser_spikes_removed": dict(zip(run.laser_columns, est.spikes.tolist(), strict=False)),
-            "time_gaps": run.quality.n_time_gaps,
-            "quality_messages": run.quality.messages(),
+            "laser_dropout_samples": dict(zip(laser_cols, dropouts.tolist(), strict=False)),
+            "laser_spikes_removed": dict(zip(laser_cols, spikes.tolist(), strict=False)),
+            "time_gaps": n_gaps,
         },
         "provenance": steps,
     }
-    return AnalysisResult(run, cfg, est, events, sections, spans, summary, mast_table, loss)

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from ..detect.events import SEVERITIES
-from .common import cli_errors, info, progress_printer
+from .common import cli_errors, info, progress_bar
 
 FAIL_LEVELS = ("never", *SEVERITIES)
 
@@ -38,18 +38,14 @@ def run_analysis(run, config, out_dir, masts, fail_on, *, recording=True, stem=N
     from ..data import default_config_path
     from ..errors import UsageError
     from ..errors import suggest as _suggest
-    from ..pipeline import analyze as _analyze
-    from ..sinks.outputs import write_outputs
+    from ..sinks.outputs import analyze_to_outputs
 
     if fail_on not in FAIL_LEVELS:
         raise UsageError(
             f"--fail-on: must be one of {list(FAIL_LEVELS)}, got {fail_on!r}{_suggest(fail_on, FAIL_LEVELS)}"
         )
     cfg = load_config(config if config is not None else default_config_path())
-    result = _analyze(run, cfg, masts=masts, progress=progress_printer())
-    info("writing outputs", level=1)
-    paths = write_outputs(result, out_dir, stem or Path(run).stem, recording=recording)
-    return result, paths
+    return analyze_to_outputs(run, cfg, out_dir, stem, masts=masts, recording=recording, progress=progress_bar())
 
 
 def _report(result, paths, as_json: bool) -> None:

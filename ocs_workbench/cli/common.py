@@ -47,9 +47,27 @@ def info(message: str, level: int = 0) -> None:
         typer.echo(message, err=True)
 
 
-def progress_printer():
-    """A step reporter for long work: step names on stderr when it is a terminal or with ``-v``."""
-    show = sys.stderr.isatty() or STATE["verbosity"] >= 1
-    if STATE["verbosity"] < 0 or not show:
+def progress_bar():
+    """A progress bar on stderr for long work (rows done of rows total), only on a terminal and
+    not with ``-q``; ``-v`` prints one line per 10 % instead when stderr is not a terminal."""
+    tty = sys.stderr.isatty()
+    if STATE["verbosity"] < 0 or not (tty or STATE["verbosity"] >= 1):
         return None
-    return lambda step: typer.echo(f"ocsw: {step} ...", err=True)
+    last = {"pct": -1}
+
+    def show(stage: str, done: int, total: int) -> None:
+        pct = int(100 * done / max(total, 1))
+        if tty:
+            width = 30
+            filled = width * done // max(total, 1)
+            sys.stderr.write(
+                f"\rocsw: {stage} [{'#' * filled}{'.' * (width - filled)}] {pct:3d}% ({done}/{total} rows)"
+            )
+            if done >= total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif pct // 10 > last["pct"] // 10:
+            typer.echo(f"ocsw: {stage} {pct}% ({done}/{total} rows)", err=True)
+        last["pct"] = pct
+
+    return show

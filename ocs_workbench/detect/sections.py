@@ -1,12 +1,15 @@
 """Statistics per section (fixed length along the line) and per span (between masts), each
 checked against the configured limits (EN 50367 mean-force band at the section's speed,
 σ ≤ 0.3·Fm, EN 50318 statistical minimum, contact loss NQ, coverage).
+
+The statistics stream: :class:`StatsAccumulator` takes blocks of rows and keeps, per section,
+sums and extremes only, so memory does not grow with the run's length.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -14,37 +17,105 @@ import numpy as np
 from ..config import Config
 
 
-@dataclass(frozen=True)
-class SectionInputs:
-    """Per-row columns the statistics need (all shape (n,))."""
+@dataclass
+class _Acc:
+    n_rows: int = 0
+    n_moving: int = 0
+    n_used: int = 0
+    n_loss: int = 0
+    speed_sum: float = 0.0
+    f_sum: float = 0.0
+    f_sq: float = 0.0
+    f_max: float = -math.inf
+    f_min: float = math.inf
+    wide_max: float = -math.inf
+    h_min: float = math.inf
+    h_max: float = -math.inf
+    stagger_max: float = -math.inf
+    accel_max: float = -math.inf
+    f_ref: float | None = None  # shift for a stable variance from sums
 
-    chainage_m: np.ndarray
-    speed_kmh: np.ndarray
-    force_stats_N: np.ndarray  # 0–20 Hz band
-    force_wide_N: np.ndarray
-    contact_position_m: np.ndarray
-    wire_height_m: np.ndarray
-    accel_max_m_s2: np.ndarray
-    valid: np.ndarray
-    contact_loss: np.ndarray
-    moving: np.ndarray  # not at standstill
+
+def _nanmax(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.max()) if len(x) else -math.inf
 
 
-def force_statistics(force_N: np.ndarray, loss: np.ndarray) -> dict[str, float | None]:
-    """Mean, σ, max, min, mean ± 3σ and the contact-loss share of a force series (N, %)."""
-    f = force_N[np.isfinite(force_N)]
-    if len(f) == 0:
-        return {k: None for k in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct")}
-    mean, std = float(f.mean()), float(f.std())
-    return {
-        "mean_N": mean,
-        "std_N": std,
-        "max_N": float(f.max()),
-        "min_N": float(f.min()),
-        "stat_max_N": mean + 3 * std,
-        "stat_min_N": mean - 3 * std,
-        "contact_loss_pct": float(100.0 * loss.mean()) if len(loss) else 0.0,
-    }
+def _nanmin(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.min()) if len(x) else math.inf
+
+
+def section_index(chainage_m: np.ndarray, length_m: float, c_min: float, c_max: float) -> np.ndarray:
+    """Section number of each row: floor(chainage / length), except that a run ending exactly on a
+    section boundary does not open a section of one row there (``c_min``/``c_max``: the run's)."""
+    lo = math.floor(c_min / length_m)
+    hi = max(lo, math.ceil(c_max / length_m) - 1)
+    return np.clip(np.floor(np.asarray(chainage_m, dtype=float) / length_m), lo, hi).astype(np.int64)
+
+
+@dataclass
+class StatsAccumulator:
+    """Streaming per-key statistics of the 0–20 Hz force and the geometry.
+
+    ``add`` takes one block with an integer key per row (section or span number; −1 = none).
+    """
+
+    accs: dict[int, _Acc] = field(default_factory=dict)
+
+    def add(self, key: np.ndarray, *, speed_kmh, force_stats_N, force_wide_N, contact_position_m, wire_height_m,
+            accel_max_m_s2, valid, moving) -> None:  # fmt: skip
+        use_all = valid & moving
+        for k in np.unique(key):
+            if k < 0:
+                continue
+            sel = key == k
+            a = self.accs.setdefault(int(k), _Acc())
+            use = sel & use_all
+            f = force_stats_N[use]
+            f = f[np.isfinite(f)]
+            a.n_rows += int(sel.sum())
+            a.n_moving += int((sel & moving).sum())
+            a.n_used += len(f)
+            a.speed_sum += float(np.nansum(speed_kmh[sel]))
+            if len(f):
+                if a.f_ref is None:
+                    a.f_ref = float(f[0])
+                d = f - a.f_ref
+                a.f_sum += float(d.sum())
+                a.f_sq += float(d @ d)
+                a.f_max = max(a.f_max, float(f.max()))
+                a.f_min = min(a.f_min, float(f.min()))
+            a.wide_max = max(a.wide_max, _nanmax(force_wide_N[use]))
+            a.h_min = min(a.h_min, _nanmin(wire_height_m[use]))
+            a.h_max = max(a.h_max, _nanmax(wire_height_m[use]))
+            a.stagger_max = max(a.stagger_max, _nanmax(np.abs(contact_position_m[use])))
+            a.accel_max = max(a.accel_max, _nanmax(accel_max_m_s2[use]))
+
+    def add_loss(self, key: int, rows: int) -> None:
+        """Count ``rows`` of contact loss in ``key`` (losses are known only after detection)."""
+        if key in self.accs:
+            self.accs[key].n_loss += rows
+
+    def result(self, key: int, cfg: Config) -> dict[str, Any]:
+        a = self.accs[key]
+        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+        out: dict[str, Any] = {
+            "n_rows": a.n_rows,
+            "speed_kmh": a.speed_sum / a.n_rows if a.n_rows else float("nan"),
+            "coverage_pct": 100.0 * a.n_used / a.n_moving if a.n_moving else 0.0,
+        }
+        out.update(_force_stats(a))
+        out.update(
+            force_max_wide_N=fin(a.wide_max),
+            height_min_m=fin(a.h_min),
+            height_max_m=fin(a.h_max),
+            stagger_max_abs_m=fin(a.stagger_max),
+            accel_max_m_s2=fin(a.accel_max),
+        )
+        out["checks"] = _checks(out, cfg)
+        out["pass"] = all(c["pass"] for c in out["checks"].values() if c["pass"] is not None)
+        return out
 
 
 def mean_force_band_N(cfg: Config, speed_kmh: float) -> tuple[float, float]:
@@ -54,44 +125,13 @@ def mean_force_band_N(cfg: Config, speed_kmh: float) -> tuple[float, float]:
     return base + lim.mean_force_lower_N, base + lim.mean_force_upper_N
 
 
-def _stats(sel: np.ndarray, d: SectionInputs, cfg: Config) -> dict[str, Any]:
-    n_rows = int(sel.sum())
-    use = sel & d.valid & d.moving
-    st = force_statistics(d.force_stats_N[use], d.contact_loss[use])
-    speed = float(np.nanmean(d.speed_kmh[sel])) if n_rows else float("nan")
-    height = d.wire_height_m[use]
-    height = height[np.isfinite(height)]
-    stag = d.contact_position_m[use]
-    stag = stag[np.isfinite(stag)]
-    acc = d.accel_max_m_s2[use]
-    acc = acc[np.isfinite(acc)]
-    moving = int((sel & d.moving).sum())
-    out: dict[str, Any] = {
-        "n_rows": n_rows,
-        "speed_kmh": speed,
-        "coverage_pct": float(100.0 * use.sum() / moving) if moving else 0.0,
-        **st,
-        "force_max_wide_N": float(np.nanmax(d.force_wide_N[use])) if use.any() else None,
-        "height_min_m": float(height.min()) if len(height) else None,
-        "height_max_m": float(height.max()) if len(height) else None,
-        "stagger_max_abs_m": float(np.abs(stag).max()) if len(stag) else None,
-        "accel_max_m_s2": float(acc.max()) if len(acc) else None,
-    }
-    out["checks"] = _checks(out, cfg)
-    out["pass"] = all(c["pass"] for c in out["checks"].values() if c["pass"] is not None)
-    return out
-
-
 def _checks(s: dict[str, Any], cfg: Config) -> dict[str, dict[str, Any]]:
     lim, det = cfg.limits, cfg.detection
     checks: dict[str, dict[str, Any]] = {}
 
     def add(name: str, value: float | None, lo: float | None, hi: float | None, standard: str) -> None:
-        ok = (
-            None
-            if value is None or (isinstance(value, float) and math.isnan(value))
-            else ((lo is None or value >= lo) and (hi is None or value <= hi))
-        )
+        bad = value is None or (isinstance(value, float) and math.isnan(value))
+        ok = None if bad else ((lo is None or value >= lo) and (hi is None or value <= hi))
         checks[name] = {"value": value, "min": lo, "max": hi, "pass": ok, "standard": standard}
 
     if s["mean_N"] is not None and not math.isnan(s["speed_kmh"]):
@@ -118,53 +158,23 @@ def _checks(s: dict[str, Any], cfg: Config) -> dict[str, dict[str, Any]]:
     return checks
 
 
-def section_index(chainage_m: np.ndarray, length_m: float) -> np.ndarray:
-    """Section number of each row: floor(chainage / length), except that a run ending exactly on a
-    section boundary does not open a section of one row there."""
-    c = np.asarray(chainage_m, dtype=float)
-    lo = math.floor(float(np.min(c)) / length_m)
-    hi = max(lo, math.ceil(float(np.max(c)) / length_m) - 1)
-    return np.clip(np.floor(c / length_m), lo, hi).astype(np.int64)
+def _force_stats(a: _Acc) -> dict[str, float | None]:
+    if not a.n_used:
+        return dict.fromkeys(("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct"))
+    mean_d = a.f_sum / a.n_used
+    mean = a.f_ref + mean_d
+    std = math.sqrt(max(a.f_sq / a.n_used - mean_d * mean_d, 0.0))
+    return {
+        "mean_N": mean,
+        "std_N": std,
+        "max_N": a.f_max,
+        "min_N": a.f_min,
+        "stat_max_N": mean + 3 * std,
+        "stat_min_N": mean - 3 * std,
+        "contact_loss_pct": 100.0 * a.n_loss / a.n_used,
+    }
 
 
-def section_statistics(d: SectionInputs, cfg: Config) -> list[dict[str, Any]]:
-    """Statistics per ``[sections] length_m`` of line, numbered from the section holding the
-    run's lowest chainage; sections are listed in increasing chainage whatever the direction."""
-    idx = section_index(d.chainage_m, cfg.sections.length_m)
-    length = cfg.sections.length_m
-    out = []
-    for k in np.unique(idx):
-        sel = idx == k
-        out.append(
-            {
-                "section": int(k),
-                "chainage_start_m": float(k * length),
-                "chainage_end_m": float((k + 1) * length),
-                **_stats(sel, d, cfg),
-            }
-        )
-    return out
-
-
-def span_statistics(d: SectionInputs, cfg: Config, mast_ids: list[str], mast_chainage_m: np.ndarray) -> list[dict]:
-    """Statistics per span between consecutive masts (sorted by chainage)."""
-    if len(mast_chainage_m) < 2:
-        return []
-    order = np.argsort(mast_chainage_m)
-    ch = np.asarray(mast_chainage_m, dtype=float)[order]
-    ids = [str(mast_ids[i]) for i in order]
-    k = np.searchsorted(ch, d.chainage_m, side="right") - 1
-    out = []
-    for i in np.unique(k):
-        if i < 0 or i >= len(ch) - 1:
-            continue
-        sel = k == i
-        out.append(
-            {
-                "span": f"{ids[i]}-{ids[i + 1]}",
-                "chainage_start_m": float(ch[i]),
-                "chainage_end_m": float(ch[i + 1]),
-                **_stats(sel, d, cfg),
-            }
-        )
-    return out
+def force_statistics_from(acc: StatsAccumulator, key: int = 0) -> dict[str, float | None]:
+    """The force statistics (mean, σ, max, min, mean ± 3σ, contact loss %) accumulated under ``key``."""
+    return _force_stats(acc.accs.get(key, _Acc()))

@@ -20,6 +20,7 @@ point-load fit (:mod:`.pointload`). The frame modes differ only in where the spr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -90,6 +91,14 @@ class Estimate:
     dropout_mask: np.ndarray
     dynamic_modal: np.ndarray
     diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    def slice(self, sl: slice) -> Estimate:
+        """The rows ``sl`` of every per-row array (diagnostics shared)."""
+        kw = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            kw[f.name] = v[sl] if isinstance(v, np.ndarray) else v
+        return Estimate(**kw)
 
     @property
     def spikes(self) -> np.ndarray:
@@ -235,6 +244,21 @@ def check_identifiable(cfg: Config, model: StripModel, min_independence: float =
         )
 
 
+def tare_ranges(time_s: np.ndarray, laser_range_m: np.ndarray, cfg: Config) -> np.ndarray:
+    """Zero-load range of each laser: the median over ``[sensors] tare_window_s``, m, shape (L,)."""
+    window = cfg.sensors.tare_window_s
+    if window is None:
+        raise ConfigError(f"{cfg.source} [sensors].tare_window_s: frame 'fixed' needs a zero-load tare window")
+    tare = (time_s >= window[0]) & (time_s <= window[1])
+    if tare.sum() < 2:
+        raise ModelError(f"tare window {list(window)} s holds {int(tare.sum())} samples; need at least 2")
+    with np.errstate(all="ignore"):
+        y0 = np.nanmedian(laser_range_m[tare], axis=0)
+    if not np.isfinite(y0).all():
+        raise ModelError(f"tare window {list(window)} s: a laser has no valid reading in it")
+    return y0
+
+
 def estimate_run(
     time_s: np.ndarray,
     laser_range_m: np.ndarray,
@@ -242,6 +266,9 @@ def estimate_run(
     cfg: Config,
     *,
     model: StripModel | None = None,
+    fs_hz: float | None = None,
+    tare_m: np.ndarray | None = None,
+    row_offset: int = 0,
 ) -> Estimate:
     """Run the configured estimator on a run's laser ranges.
 
@@ -256,12 +283,19 @@ def estimate_run(
     cfg : Config
     model : StripModel, optional
         Reuse a built model (must be the FE model of ``cfg``).
+    fs_hz : float, optional
+        Sampling rate, Hz; default 1 / median step of ``time_s``. A streamed run passes the
+        run's rate so every block uses the same filters.
+    tare_m : ndarray, shape (n_lasers,), optional
+        Fixed frame: zero-load ranges (m); default the median over ``tare_window_s`` in these rows.
+    row_offset : int
+        Run row of the first row here (aligns the spike detector's noise chunks).
     """
     est_cfg, det = cfg.estimation, cfg.detection
     n = laser_range_m.shape[0]
     if n < 8:
         raise ModelError(f"a run needs at least 8 samples to estimate, got {n}")
-    fs = 1.0 / float(np.median(np.diff(time_s)))
+    fs = float(fs_hz) if fs_hz is not None else 1.0 / float(np.median(np.diff(time_s)))
     mode = cfg.sensors.frame_mode
     estimator = est_cfg.estimator
     if estimator == "auto":
@@ -284,6 +318,7 @@ def estimate_run(
         spike_threshold=est_cfg.spike_threshold_mm / 1000,
         mad_factor=est_cfg.spike_mad_factor,
         max_bridge_samples=bridge,
+        row_offset=row_offset,
     )
     y = h0 + clean.values  # strip underside height above rail, m, (n, L)
 
@@ -295,18 +330,13 @@ def estimate_run(
             spike_threshold=est_cfg.spike_threshold_mm / 1000,
             mad_factor=est_cfg.spike_mad_factor,
             max_bridge_samples=bridge,
+            row_offset=row_offset,
         )
         line, frame_ok = _frame_line(cfg, h0 + fclean.values)
         row_ok &= frame_ok
         v = line[:, :1] + line[:, 1:] * x_l[None, :] - y
     elif mode == "fixed":
-        window = cfg.sensors.tare_window_s
-        if window is None:
-            raise ConfigError(f"{cfg.source} [sensors].tare_window_s: frame 'fixed' needs a zero-load tare window")
-        tare = (time_s >= window[0]) & (time_s <= window[1])
-        if tare.sum() < 2:
-            raise ModelError(f"tare window {list(window)} s holds {tare.sum()} samples; need at least 2")
-        y0 = np.nanmedian(y[tare], axis=0)
+        y0 = h0 + (tare_m if tare_m is not None else tare_ranges(time_s, laser_range_m, cfg))
         coef = np.polyfit(x_l, y0, 1)  # unloaded strip line (laser mounting residuals kept in y0)
         line = np.tile([coef[1], coef[0]], (n, 1))
         v = y0[None, :] - y

@@ -10,6 +10,7 @@ lasers there.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,8 +60,18 @@ def gap_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
+#: Rows per chunk of the robust noise estimate, aligned to the run's row numbers, so that a block
+#: of a streamed run sees the same thresholds as the whole run.
+SIGMA_CHUNK = 8192
+
+
 def find_spikes(
-    x: np.ndarray, threshold: float, mad_factor: float, window: int = 7, max_simultaneous: int = 1
+    x: np.ndarray,
+    threshold: float,
+    mad_factor: float,
+    window: int = 7,
+    max_simultaneous: int = 1,
+    row_offset: int = 0,
 ) -> np.ndarray:
     """Single-sample outliers against a running median.
 
@@ -71,7 +82,10 @@ def find_spikes(
     threshold : float
         Minimum jump from the running median to count (same unit as ``x``).
     mad_factor : float
-        And at least this many robust sigmas (1.4826·MAD of the residual, per laser).
+        And at least this many robust sigmas (1.4826·MAD of the residual, per laser, per chunk of
+        :data:`SIGMA_CHUNK` rows counted from the run's first row).
+    row_offset : int
+        Run row of ``x[0]`` (for the chunk alignment).
     max_simultaneous : int
         A sample is a spike only where at most this many lasers jump at once.
 
@@ -84,9 +98,14 @@ def find_spikes(
     for j in range(n_l):
         filled = _fill_linear(x[:, j])
         resid[:, j] = filled - scipy.ndimage.median_filter(filled, size=window, mode="nearest")
-    sigma = 1.4826 * np.median(np.abs(resid), axis=0)
-    limit = np.maximum(threshold, mad_factor * sigma)
-    out = (np.abs(resid) > limit[None, :]) & np.isfinite(x)
+    limit = np.empty_like(resid)
+    bounds = np.arange((row_offset // SIGMA_CHUNK) * SIGMA_CHUNK, row_offset + len(x) + SIGMA_CHUNK, SIGMA_CHUNK)
+    for a, b in itertools.pairwise(bounds.tolist()):
+        lo, hi = max(a - row_offset, 0), min(b - row_offset, len(x))
+        if hi > lo:
+            sigma = 1.4826 * np.median(np.abs(resid[lo:hi]), axis=0)
+            limit[lo:hi] = np.maximum(threshold, mad_factor * sigma)[None, :]
+    out = (np.abs(resid) > limit) & np.isfinite(x)
     crowded = out.sum(axis=1) > max_simultaneous
     out[crowded, :] = False
     return out
@@ -98,6 +117,7 @@ def clean_lasers(
     spike_threshold: float,
     mad_factor: float,
     max_bridge_samples: int,
+    row_offset: int = 0,
 ) -> CleanLasers:
     """Remove spikes, bridge short gaps, keep long gaps as NaN.
 
@@ -113,7 +133,7 @@ def clean_lasers(
     dropout = ~np.isfinite(x)
     x[dropout] = np.nan
     n_l = x.shape[1]
-    spike = find_spikes(x, spike_threshold, mad_factor, max_simultaneous=max(1, n_l // 3))
+    spike = find_spikes(x, spike_threshold, mad_factor, max_simultaneous=max(1, n_l // 3), row_offset=row_offset)
     x[spike] = np.nan
     bridged = np.zeros_like(dropout)
     if max_bridge_samples > 0:

@@ -38,9 +38,12 @@ from ..errors import InputDataError, OutputError, SchemaError, suggest
 __all__ = [
     "METADATA_PREFIX",
     "Run",
+    "RunHeader",
     "RunQuality",
+    "derived_speed_kmh",
     "inspect_schema",
     "iter_run_blocks",
+    "peek_run",
     "read_run",
     "write_run",
 ]
@@ -615,6 +618,58 @@ def _file_direction(where: str, pf: pq.ParquetFile) -> int:
             raise InputDataError(f"{where}: not a readable Parquet file ({_short(exc)})") from None
         ends.append(values)
     return _direction(np.concatenate(ends))
+
+
+@dataclass(frozen=True)
+class RunHeader:
+    """What a streamed analysis needs before its first block: size, extent and sampling rate.
+
+    Attributes
+    ----------
+    n_rows : int
+    chainage_first_m, chainage_last_m : float
+        Chainage of the first and last row, m.
+    fs_hz : float
+        1 / median step of ``time_s`` over the first (up to 65,536) rows, Hz.
+    """
+
+    path: str
+    n_rows: int
+    chainage_first_m: float
+    chainage_last_m: float
+    fs_hz: float
+
+    @property
+    def chainage_min_m(self) -> float:
+        return min(self.chainage_first_m, self.chainage_last_m)
+
+    @property
+    def chainage_max_m(self) -> float:
+        return max(self.chainage_first_m, self.chainage_last_m)
+
+
+def peek_run(path: str | os.PathLike[str], config: Config) -> RunHeader:
+    """Check the schema and read only the first and last row groups' ``time_s``/``chainage_m``."""
+    where = str(path)
+    with _open(path) as (_, pf):
+        _check_schema(where, pf.schema_arrow, config, ())
+        n = _check_rows(where, pf)
+        groups = [i for i in range(pf.metadata.num_row_groups) if pf.metadata.row_group(i).num_rows > 0]
+        try:
+            first = pf.read_row_group(groups[0], columns=["time_s", "chainage_m"])
+            last = pf.read_row_group(groups[-1], columns=["chainage_m"])
+        except (pa.ArrowException, OSError, ValueError) as exc:
+            raise InputDataError(f"{where}: not a readable Parquet file ({_short(exc)})") from None
+        t = first.column("time_s").to_numpy().astype(np.float64)[:65_536]
+        c0 = float(first.column("chainage_m")[0].as_py())
+        c1 = float(last.column("chainage_m")[-1].as_py())
+    dt = _median_dt(t) if len(t) > 1 else float("nan")
+    return RunHeader(where, n, c0, c1, 1.0 / dt if dt > 0 else float("nan"))
+
+
+def derived_speed_kmh(time_s: np.ndarray, chainage_m: np.ndarray) -> np.ndarray:
+    """Speed from chainage and time as :func:`read_run` derives it (centred window), km/h."""
+    return _chainage_rate_kmh(time_s, chainage_m)
 
 
 # --------------------------------------------------------------------------- validation
