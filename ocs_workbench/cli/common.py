@@ -28,7 +28,7 @@ def cli_errors() -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo("ocsw: interrupted", err=True)
         raise typer.Exit(130) from None
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - the CLI boundary maps everything to an exit code
         if STATE["debug"]:
             traceback.print_exc(file=sys.stderr)
         code = exit_code_for(exc)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import typer
 
 from .. import __version__
-from . import analyze_cmd, demo_cmd, model_cmd, simulate_cmd
+from . import analyze_cmd, batch_cmd, demo_cmd, model_cmd, simulate_cmd
 from .common import STATE
 
 app = typer.Typer(
@@ -38,6 +38,7 @@ def _root(
 
 
 app.command("analyze")(analyze_cmd.analyze)
+app.command("batch")(batch_cmd.batch)
 app.command("demo")(demo_cmd.demo)
 app.command("model")(model_cmd.model)
 app.command("simulate")(simulate_cmd.simulate)

@@ -62,28 +62,29 @@ class GreenTable:
         # G(a) = c0 + c1·s + c2·s² + c3·s³, coefficients shape (n_elements, 4, n_lasers)
         c2 = -3 * w0 - 2 * h * r0 + 3 * w1 - h * r1
         c3 = 2 * w0 + h * r0 - 2 * w1 + h * r1
-        self._coef = np.stack([w0, h * r0, c2, c3], axis=1)
+        self._coef = np.stack([w0, h * r0, c2, c3], axis=1)  # (n_elements, 4, n_lasers)
+        self._ck = [np.ascontiguousarray(self._coef[:, k, :]) for k in range(4)]  # contiguous gathers
         self._nodes = nodes
+        self._inv_h = 1.0 / np.diff(nodes)
+
+    def _locate(self, a_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = np.asarray(a_m, dtype=float)
+        nodes = self._nodes
+        e = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, len(nodes) - 2)
+        return e, ((a - nodes[e]) * self._inv_h[e])[:, None]
 
     def __call__(self, a_m: np.ndarray) -> np.ndarray:
         """G at load positions ``a_m`` (n,), shape (n, n_lasers), m/N."""
-        a = np.asarray(a_m, dtype=float)
-        nodes = self._nodes
-        e = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, len(nodes) - 2)
-        s = ((a - nodes[e]) / (nodes[e + 1] - nodes[e]))[:, None]
-        c = self._coef[e]
-        return c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
+        e, s = self._locate(a_m)
+        c0, c1, c2, c3 = (ck[e] for ck in self._ck)
+        return c0 + s * (c1 + s * (c2 + s * c3))
 
     def with_slope(self, a_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """G and dG/da at ``a_m`` (n,), each shape (n, n_lasers), m/N and 1/N."""
-        a = np.asarray(a_m, dtype=float)
-        nodes = self._nodes
-        e = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, len(nodes) - 2)
-        h = (nodes[e + 1] - nodes[e])[:, None]
-        s = (a[:, None] - nodes[e][:, None]) / h
-        c = self._coef[e]
-        g = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
-        dg = (c[:, 1] + s * (2 * c[:, 2] + 3 * s * c[:, 3])) / h
+        e, s = self._locate(a_m)
+        c0, c1, c2, c3 = (ck[e] for ck in self._ck)
+        g = c0 + s * (c1 + s * (c2 + s * c3))
+        dg = (c1 + s * (2 * c2 + 3 * s * c3)) * self._inv_h[e][:, None]
         return g, dg
 
 

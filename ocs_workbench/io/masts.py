@@ -51,7 +51,7 @@ def read_masts(path: str | Path) -> Masts:
             cols = {name: [r[name] for r in rows] for name in names}
     except InputDataError:
         raise
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any reader failure is bad input
         raise InputDataError(f"{path}: not a readable mast table ({type(exc).__name__}: {exc})") from None
     for name in REQUIRED:
         if name not in cols:

@@ -523,12 +523,12 @@ class _Sink:
     def abort(self) -> None:
         try:
             self._drain()
-        except Exception:
+        except Exception:  # noqa: BLE001 - aborting: the temporary files are removed below
             pass
         for w in self._writers.values():
             try:
                 w.close()
-            except Exception:
+            except Exception:  # noqa: BLE001 - aborting: the temporary files are removed below
                 pass
         for tmp in self._tmp.values():
             tmp.unlink(missing_ok=True)

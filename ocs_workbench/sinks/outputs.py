@@ -65,7 +65,7 @@ class ResultsSink:
         if self.writer is not None:
             try:
                 self.writer.close()
-            except Exception:
+            except Exception:  # noqa: BLE001 - already failing; the temporary file goes anyway
                 pass
         self.tmp.unlink(missing_ok=True)
 
