@@ -522,7 +522,7 @@ class _open:
         except OSError as exc:
             raise InputDataError(f"{where}: cannot open ({exc.strerror or exc})") from None
         try:
-            self.pf = pq.ParquetFile(self.fh)
+            self.pf = pq.ParquetFile(self.fh, page_checksum_verification=True)
         except (pa.ArrowException, OSError, ValueError) as exc:
             self.fh.close()
             raise InputDataError(f"{where}: not a readable Parquet file ({_short(exc)})") from None
@@ -859,7 +859,7 @@ def write_run(
     path = Path(path)
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
     try:
-        pq.write_table(table, tmp, row_group_size=max(1, int(row_group_rows)))
+        pq.write_table(table, tmp, row_group_size=max(1, int(row_group_rows)), write_page_checksum=True)
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)

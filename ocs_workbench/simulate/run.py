@@ -465,7 +465,9 @@ class _Sink:
     def _write_now(self, key: str, cols: dict[str, np.ndarray], units: dict[str, str | None]) -> None:
         if key not in self._writers:
             schema = _schema(cols, units, self._metadata)
-            self._writers[key] = pq.ParquetWriter(self._tmp[key], schema, use_dictionary=False, compression="snappy")
+            self._writers[key] = pq.ParquetWriter(
+                self._tmp[key], schema, use_dictionary=False, compression="snappy", write_page_checksum=True
+            )
         w = self._writers[key]
         table = pa.Table.from_arrays([pa.array(v) for v in cols.values()], schema=w.schema)
         w.write_table(table, row_group_size=self._rg)

@@ -55,7 +55,7 @@ def write_results(
     schema = pa.schema(fields, metadata={k.encode(): str(v).encode() for k, v in metadata.items()})
     n = len(next(iter(columns.values())))
     with atomic_path(path) as tmp:
-        with pq.ParquetWriter(tmp, schema) as writer:
+        with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as writer:
             for s in range(0, max(n, 1), row_group_rows):
                 batch = pa.record_batch([pa.array(v[s : s + row_group_rows]) for v in columns.values()], schema=schema)
                 writer.write_batch(batch)

@@ -50,7 +50,7 @@ class ResultsSink:
                                if name in RESULT_UNITS else None) for name, v in cols.items()]  # fmt: skip
             schema = pa.schema(fields, metadata={k.encode(): str(v).encode() for k, v in meta.items()})
             try:
-                self.writer = pq.ParquetWriter(self.tmp, schema)
+                self.writer = pq.ParquetWriter(self.tmp, schema, write_page_checksum=True)
             except OSError as exc:
                 raise OutputError(f"{self.path}: cannot write ({exc})") from None
         batch = pa.record_batch([pa.array(v) for v in cols.values()], schema=self.writer.schema)

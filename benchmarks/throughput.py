@@ -1,0 +1,108 @@
+"""Hour-long runs: analysis time as a multiple of a bare read, and peak memory (issue 8).
+
+Makes (once, cached in ``benchmarks/.cache``) an hour-long 5 kHz run (18 M rows, 5 strip lasers,
+2 frame lasers) and one twice as long, then measures side by side, each in a fresh process:
+
+- a bare ``pyarrow`` read of every column of the file (row group by row group);
+- ``ocsw analyze`` without the recording;
+- ``ocsw analyze`` with it.
+
+Prints the wall times, the ratios to the bare read and each peak RSS. Targets: analysis ≤ 5×
+the bare read, with the recording ≤ 8×, peak RSS ≤ 1.5 GB, doubling the run raises peak RSS by
+≤ 10 %. Usage: ``python benchmarks/throughput.py [--minutes 60] [--skip-double]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CACHE = HERE / ".cache"
+ROOT = HERE.parent
+
+CHILD = r"""
+import json, resource, sys, time
+mode, path, out = sys.argv[1], sys.argv[2], sys.argv[3]
+t0 = time.perf_counter()
+if mode == "read":
+    import pyarrow.parquet as pq
+    pf = pq.ParquetFile(path)
+    rows = 0
+    for i in range(pf.metadata.num_row_groups):
+        rows += pf.read_row_group(i).num_rows
+else:
+    from ocs_workbench.config import load_config
+    from ocs_workbench.sinks.outputs import analyze_to_outputs
+    cfg = load_config("configs/default.toml")
+    result, _ = analyze_to_outputs(path, cfg, out, recording=(mode == "analyze+rrd"))
+    rows = result.summary["header"]["rows"]
+dt = time.perf_counter() - t0
+print(json.dumps({"mode": mode, "seconds": dt, "rows": rows,
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def make_run(minutes: float) -> Path:
+    """Simulate (once) a run of ``minutes`` at 5 kHz and 160 km/h; cached by length."""
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / f"run_{minutes:g}min.parquet"
+    if path.exists():
+        return path
+    sys.path.insert(0, str(ROOT))
+    from ocs_workbench.config import load_config
+    from ocs_workbench.simulate import write_simulation
+
+    cfg = load_config(ROOT / "configs" / "default.toml")
+    length_m = 160 / 3.6 * minutes * 60
+    t0 = time.perf_counter()
+    write_simulation(path, cfg, length_m=length_m, speed_kmh=160, seed=1)
+    print(f"simulated {minutes:g} min ({length_m / 1000:.1f} km) in {time.perf_counter() - t0:.1f} s -> {path}")
+    return path
+
+
+def measure(mode: str, path: Path) -> dict:
+    out = CACHE / "out"
+    out.mkdir(exist_ok=True)
+    proc = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(out)], cwd=ROOT, capture_output=True,
+                          text=True, check=False)  # fmt: skip
+    if proc.returncode != 0:
+        raise SystemExit(f"{mode} failed:\n{proc.stderr}")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    if mode == "analyze+rrd":
+        rrd = out / f"{path.stem}.rrd"
+        res["rrd_mb"] = rrd.stat().st_size / 1e6 if rrd.exists() else float("nan")
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--skip-double", action="store_true", help="only the base length")
+    args = ap.parse_args()
+    lengths = [args.minutes] if args.skip_double else [args.minutes, 2 * args.minutes]
+    table = []
+    for minutes in lengths:
+        path = make_run(minutes)
+        rows = {m: measure(m, path) for m in ("read", "analyze", "analyze+rrd")}
+        table.append((minutes, rows))
+        base = rows["read"]["seconds"]
+        print(f"\n{minutes:g} min, {rows['read']['rows']:,} rows, file {path.stat().st_size / 1e6:.0f} MB")
+        print(f"{'mode':<14}{'seconds':>10}{'x read':>9}{'rows/s':>12}{'peak RSS MB':>13}")
+        for mode, r in rows.items():
+            print(
+                f"{mode:<14}{r['seconds']:>10.2f}{r['seconds'] / base:>9.1f}{r['rows'] / r['seconds']:>12,.0f}"
+                f"{r['peak_rss_mb']:>13.0f}" + (f"   rrd {r['rrd_mb']:.0f} MB" if "rrd_mb" in r else "")
+            )
+    if len(table) == 2:
+        for mode in ("analyze", "analyze+rrd"):
+            a, b = table[0][1][mode]["peak_rss_mb"], table[1][1][mode]["peak_rss_mb"]
+            print(f"peak RSS, {mode}: {a:.0f} -> {b:.0f} MB when the run doubles ({100 * (b / a - 1):+.1f} %)")
+
+
+if __name__ == "__main__":
+    main()
