@@ -236,6 +236,7 @@ def analyze(
     kept: list[Block] = []
     diagnostics: dict[str, Any] = {}
     counts = {"solved": 0, "valid": 0, "moving": 0, "standstill": 0}
+    implausible: Counter[str] = Counter()
     dropouts = np.zeros(len(cfg.sensors.laser), dtype=np.int64)
     spikes = np.zeros(len(cfg.sensors.laser), dtype=np.int64)
     tare = None
@@ -274,6 +275,7 @@ def analyze(
                 dropout=est.dropout_mask, spike=est.spike_mask, valid=est.valid, standstill=~moving,
             )  # fmt: skip
             n_gaps += core.quality.n_time_gaps
+            implausible.update(core.quality.implausible_count)
             for row, gap in core.quality.time_gaps:
                 i = int(row) - core.row_offset
                 if 0 <= i < core.n_samples and len(gap_rows) < 1000:
@@ -309,6 +311,7 @@ def analyze(
         assert first_run is not None
         summary = _summary(run_path, cfg, first_run, header, model, rm, diagnostics, whole, section_list, span_list,
                            events, counts, n_gaps, dropouts, spikes, steps, mast_table)  # fmt: skip
+        summary["coverage"]["implausible_samples"] = dict(implausible)
         result = AnalysisResult(cfg, events, section_list, span_list, summary, mast_table)
         if keep:
             run_all = _concat_runs([b.run for b in kept])

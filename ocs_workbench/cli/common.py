@@ -25,9 +25,9 @@ def cli_errors() -> Iterator[None]:
         yield
     except typer.Exit:
         raise
-    except KeyboardInterrupt:
-        typer.echo("ocsw: interrupted", err=True)
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt as exc:
+        typer.echo("ocsw: interrupted; no partial output was left under a final name", err=True)
+        raise typer.Exit(getattr(exc, "exit_code", 130)) from None
     except Exception as exc:  # noqa: BLE001 - the CLI boundary maps everything to an exit code
         if STATE["debug"]:
             traceback.print_exc(file=sys.stderr)

@@ -3,6 +3,8 @@ library function."""
 
 from __future__ import annotations
 
+import signal
+
 import typer
 
 from .. import __version__
@@ -44,6 +46,18 @@ app.command("model")(model_cmd.model)
 app.command("simulate")(simulate_cmd.simulate)
 
 
+def _terminate(signum: int, _frame: object) -> None:
+    """SIGTERM behaves like Ctrl-C: unwind, so temporary outputs are removed, then exit 143."""
+    raise Terminated(signum)
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised by the SIGTERM handler; caught at the CLI boundary like an interrupt."""
+
+    exit_code = 143
+
+
 def main() -> None:
     """Console-script entry point."""
+    signal.signal(signal.SIGTERM, _terminate)
     app()

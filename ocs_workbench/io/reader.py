@@ -50,6 +50,9 @@ __all__ = [
 
 #: Prefix of the run's file-level key-value metadata (``ocsw.run_id``, ``ocsw.line``, ...).
 METADATA_PREFIX = "ocsw."
+#: Laser readings outside [0, MAX_RANGE_MM] mm (before the offset) are physically impossible for a
+#: roof laser; they are set to NaN and counted, like dropouts.
+MAX_RANGE_MM = 20_000.0
 #: A step in ``time_s`` longer than this many median steps is a time gap.
 GAP_FACTOR = 1.5
 #: Rows slower than this (km/h) are standstill.
@@ -93,6 +96,9 @@ class RunQuality:
         ``(first_row, end_row)`` (end exclusive) of each contiguous standstill stretch.
     nan_count : dict of str to int
         Per laser and frame column: NaN or null samples in the file (dropouts, kept as NaN).
+    implausible_count : dict of str to int
+        Per laser and frame column: finite readings outside ``[0, MAX_RANGE_MM]`` mm (negative
+        ranges, 1e12 mm), set to NaN.
     nonfinite_count : dict of str to int
         Per column read (``time_s``, ``chainage_m``, ``speed_kmh`` when present, lasers, frame
         lasers): samples that are NaN, null or ±inf. For a laser, ``nonfinite - nan`` is the
@@ -108,6 +114,7 @@ class RunQuality:
     standstill_spans: tuple[tuple[int, int], ...] = ()
     nan_count: dict[str, int] = field(default_factory=dict)
     nonfinite_count: dict[str, int] = field(default_factory=dict)
+    implausible_count: dict[str, int] = field(default_factory=dict)
 
     def messages(self) -> list[str]:
         """One human-readable line per finding (empty for clean data)."""
@@ -127,6 +134,9 @@ class RunQuality:
                 out.append(f"{col}: {nan} dropout sample(s) (NaN)")
             if count - nan:
                 out.append(f"{col}: {count - nan} infinite reading(s) set to NaN")
+        for col, count in self.implausible_count.items():
+            if count:
+                out.append(f"{col}: {count} implausible reading(s) outside 0..{MAX_RANGE_MM:g} mm set to NaN")
         return out
 
 
@@ -467,6 +477,7 @@ class _Plan:
         n = t.shape[0]
         nonfinite = {col: int(n - np.count_nonzero(np.isfinite(buf[col]))) for col in self.scalars}
         nan_count: dict[str, int] = {}
+        implausible: dict[str, int] = {}
         for key, group in (("laser", self.lasers), ("frame", self.frames)):
             out = buf[key]
             for j, las in enumerate(group):
@@ -475,11 +486,15 @@ class _Plan:
                 nan_count[las.column] = int(np.count_nonzero(np.isnan(col)))
                 nonfinite[las.column] = int(n - np.count_nonzero(finite))
                 col[~finite] = np.nan  # +-inf is a dropout too
+                with np.errstate(invalid="ignore"):
+                    absurd = (col < 0.0) | (col > MAX_RANGE_MM)
+                implausible[las.column] = int(np.count_nonzero(absurd))
+                col[absurd] = np.nan
                 col += las.offset_mm
             out /= 1000.0
         rate = _chainage_rate_kmh(t, c)
         speed = buf["speed_kmh"] if self.has_speed else rate
-        quality = _quality(t, speed, rate, offset, prev_t, nan_count, nonfinite)
+        quality = _quality(t, speed, rate, offset, prev_t, nan_count, nonfinite, implausible)
         extra = {}
         for col, chunks in buf["extra"].items():
             extra[col] = pa.concat_arrays(chunks).to_numpy(zero_copy_only=False) if chunks else np.empty(0)
@@ -769,6 +784,7 @@ def _quality(
     prev_t: float | None,
     nan_count: dict[str, int],
     nonfinite: dict[str, int],
+    implausible: dict[str, int] | None = None,
 ) -> RunQuality:
     med = _median_dt(t)
     tt = t if prev_t is None else np.concatenate(([prev_t], t))
@@ -791,6 +807,7 @@ def _quality(
         ),
         nan_count=nan_count,
         nonfinite_count=nonfinite,
+        implausible_count=implausible or {},
     )
 
 
