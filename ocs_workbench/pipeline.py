@@ -40,7 +40,7 @@ from .detect.events import (
     time_gap_events,
 )
 from .detect.sections import StatsAccumulator, force_statistics_from, section_index
-from .errors import ModelError
+from .errors import ModelError, OutputError
 from .estimate.estimator import Estimate, check_identifiable, estimate_run, tare_ranges
 from .io.masts import Masts, read_masts
 from .io.reader import STANDSTILL_KMH, Run, derived_speed_kmh, iter_run_blocks, peek_run
@@ -289,7 +289,7 @@ def analyze(
             dropouts += est.dropout_mask.sum(axis=0)
             spikes += est.spike_mask.sum(axis=0)
             for sink in sinks:
-                sink.add_block(block, ctx)
+                _to_sink(sink.add_block, sink, block, ctx)
             if keep:
                 kept.append(block)
             done += core.n_samples
@@ -320,12 +320,21 @@ def analyze(
             result = dataclasses.replace(result, run=run_all, estimate=est_all,
                                          moving=np.concatenate([b.moving for b in kept]))  # fmt: skip
         for sink in sinks:
-            sink.close(result)
+            _to_sink(sink.close, sink, result)
         return result
     except BaseException:
         for sink in sinks:
             sink.abort()
         raise
+
+
+def _to_sink(call, sink, *args) -> None:
+    """Call a sink; a failing write (disk full, permissions) is an OutputError naming the file."""
+    try:
+        call(*args)
+    except OSError as exc:
+        where = getattr(sink, "path", "output")
+        raise OutputError(f"{where}: cannot write ({getattr(exc, 'strerror', None) or exc})") from None
 
 
 def _concat_estimates(parts: Sequence[Estimate]) -> Estimate:

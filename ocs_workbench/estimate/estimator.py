@@ -407,7 +407,14 @@ def estimate_run(
     a_stats = np.clip(a_stats, -half, half)
     # margin the filters smear an unsolved row over
     margin = math.ceil(2.0 * fs / stats_band)
-    valid = ~dilate(~solved, margin) if not solved.all() else solved.copy()
+    # a gap in time_s breaks the uniform sampling every filter assumes: the rows on both sides of
+    # it are unusable for the filters' margin (they are kept, with valid = False)
+    step = np.diff(time_s)
+    brk = np.zeros(n, dtype=bool)
+    jumps = np.flatnonzero(step > 1.5 / fs)
+    brk[jumps] = True
+    brk[jumps + 1] = True
+    valid = ~dilate(~solved | brk, margin)
 
     # strip underside at the contact point: b(a) − [P·G(a,a) − inertia(a) − damping(a)]
     a_eval = np.where(np.isfinite(a_stats), a_stats, 0.0)
@@ -419,7 +426,7 @@ def estimate_run(
 
     # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape
     y_fit = line[:, :1] + line[:, 1:] * x_l[None, :] - (p_raw[:, None] * table(a_raw) - q_dyn @ psi_l.T)
-    missing = ~np.isfinite(y) | clean.bridged
+    missing = ~np.isfinite(y) | clean.bridged | brk[:, None]
     y_fill = np.where(missing, y_fit, y)
     y_fill = np.where(np.isfinite(y_fill), y_fill, _fill_rows(y_fill, np.isfinite(y_fill).all(axis=1)))
     a_band = min(det.accel_band_hz, 0.45 * fs)
@@ -445,6 +452,7 @@ def estimate_run(
         "spikes_removed": int(clean.spike.sum()),
         "samples_bridged": int(clean.bridged.sum()),
         "samples_missing": int(clean.missing.sum()),
+        "time_gaps": len(jumps),
     }
     return Estimate(
         contact_force_N=p_wide,

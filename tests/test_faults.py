@@ -1,0 +1,287 @@
+"""Bad input and faults (issue 10): nothing crashes, nothing is lost, every problem is reported.
+
+Property tests (hypothesis) over the reader and ``ocsw analyze``: every example either analyses
+or ends with the contract's exit code and one stderr line. The default profile keeps the suite
+fast; ``HYPOTHESIS_PROFILE=thorough`` runs many more examples by hand.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from ocs_workbench.cli.main import app
+from ocs_workbench.config import load_config
+from ocs_workbench.errors import OcsError
+from ocs_workbench.io.reader import read_run
+from ocs_workbench.simulate import simulate_run
+
+settings.register_profile(
+    "default",
+    max_examples=25,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+settings.register_profile(
+    "thorough",
+    max_examples=400,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+CFG_PATH = "configs/default.toml"
+CFG = load_config(CFG_PATH)
+LASERS = [las.column for las in CFG.sensors.laser] + [las.column for las in CFG.sensors.frame_laser]
+UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    """A clean 120 m run (no hard spots, no losses, no dirt) and its analysis outputs."""
+    d = tmp_path_factory.mktemp("clean")
+    sim = simulate_run(CFG, length_m=120, speed_kmh=160, seed=3, hard_spots=[], contact_losses=[], dropouts=False,
+                       spikes=False)  # fmt: skip
+    path = d / "clean.parquet"
+    sim.write(path)
+    return path, pq.read_table(path)
+
+
+# ------------------------------------------------------------------ reader over random schemas
+
+
+@st.composite
+def random_tables(draw):
+    n = draw(st.integers(0, 40))
+    cols: dict[str, pa.Array] = {}
+    fields = []
+    dt = draw(st.sampled_from(["ok", "dup", "back", "nan", "inf", "gap"]))
+    t = np.arange(n) / 5000.0
+    if n > 3:
+        k = draw(st.integers(1, n - 2))
+        if dt == "dup":
+            t[k] = t[k - 1]
+        elif dt == "back":
+            t[k] = t[k - 1] - 1e-3
+        elif dt == "nan":
+            t[k] = np.nan
+        elif dt == "inf":
+            t[k] = np.inf
+        elif dt == "gap":
+            t[k:] += 0.5
+    ch_kind = draw(st.sampled_from(["inc", "dec", "reverse", "still", "nan"]))
+    c = np.arange(n) * 0.01
+    if ch_kind == "dec":
+        c = c[::-1].copy()
+    elif ch_kind == "reverse" and n > 3:
+        c[n // 2 :] = c[n // 2] - (c[n // 2 :] - c[n // 2])
+    elif ch_kind == "still":
+        c[:] = 5.0
+    elif ch_kind == "nan" and n > 1:
+        c[n // 2] = np.nan
+    base = {"time_s": t, "chainage_m": c}
+    if draw(st.booleans()):
+        base["speed_kmh"] = np.full(n, 160.0)
+    for name in LASERS:
+        if draw(st.integers(0, 9)) == 0:
+            continue  # missing column
+        kind = draw(st.sampled_from(["f32", "f64", "f64", "int", "str", "bool"]))
+        v = 1100.0 + np.arange(n) * 0.01
+        if n:
+            for _ in range(draw(st.integers(0, 3))):
+                v[draw(st.integers(0, n - 1))] = draw(st.sampled_from([np.nan, np.inf, -np.inf, 1e12, -50.0]))
+        if kind == "int":
+            base[name] = np.clip(np.nan_to_num(v, nan=0, posinf=0, neginf=0), -2e9, 2e9).astype(np.int32)
+        elif kind == "str":
+            base[name] = np.array([str(x) for x in v], dtype=object)
+        elif kind == "bool":
+            base[name] = v > 1100.1
+        else:
+            base[name] = v.astype(np.float32 if kind == "f32" else np.float64)
+    names = list(base) + (["junk"] if draw(st.booleans()) else [])
+    order = draw(st.permutations(names))
+    for name in order:
+        values = base.get(name, np.zeros(n))
+        unit_choice = draw(st.sampled_from(["right", "right", "none", "wrong"]))
+        unit = UNITS.get(name, "mm" if name.endswith("_mm") else None)
+        meta = None
+        if unit and unit_choice == "right":
+            meta = {"unit": unit}
+        elif unit and unit_choice == "wrong":
+            meta = {"unit": "furlong"}
+        arr = pa.array(values)
+        cols[name] = arr
+        fields.append(pa.field(name, arr.type, metadata=meta))
+    return pa.Table.from_arrays(list(cols.values()), schema=pa.schema(fields))
+
+
+@given(table=random_tables())
+def test_reader_reads_or_names_the_problem(tmp_path, table):
+    path = Path(tempfile.mkdtemp(dir=tmp_path)) / "run.parquet"  # one folder per example
+    pq.write_table(table, path)
+    before = _sha(path)
+    try:
+        run = read_run(path, CFG)
+    except OcsError as exc:
+        assert exc.exit_code == 3
+        msg = str(exc)
+        assert "\n" not in msg and str(path) in msg and len(msg) < 2000
+    else:
+        assert run.n_samples == table.num_rows >= 2
+        assert np.all(np.diff(run.time_s) > 0)
+        finite = run.laser_range_m[np.isfinite(run.laser_range_m)]
+        assert np.all((finite > -1.0) & (finite < 21.0))  # absurd readings became NaN
+    assert _sha(path) == before  # the input is never modified
+
+
+# ------------------------------------------------------------------ analyze over dirty data
+
+
+@st.composite
+def dirt(draw):
+    return {
+        "bursts": draw(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 14000), st.integers(1, 400)), max_size=4)),
+        "spikes": draw(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 14000), st.floats(-8, 8)), max_size=6)),
+        "absurd": draw(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 14000)), max_size=3)),
+        "gap": draw(st.one_of(st.none(), st.tuples(st.integers(100, 13000), st.integers(1, 50)))),
+        "stand": draw(st.one_of(st.none(), st.tuples(st.integers(100, 12000), st.integers(10, 2000)))),
+        "reverse": draw(st.booleans()),
+    }
+
+
+@given(d=dirt())
+def test_analyze_dirty_runs_never_crashes_or_false_alarms(tmp_path, clean_run, d):
+    tmp_path = Path(tempfile.mkdtemp(dir=tmp_path))  # one folder per example
+    _, table = clean_run
+    cols = {name: table.column(name).to_numpy().copy() for name in table.column_names}
+    n = len(cols["time_s"])
+    for j, start, length in d["bursts"]:
+        cols[LASERS[j]][start : start + length] = np.nan
+    for j, row, size in d["spikes"]:
+        if 0 < row < n - 1:
+            cols[LASERS[j]][row] += size
+    for j, row in d["absurd"]:
+        cols[LASERS[j]][min(row, n - 1)] = 1e12
+    if d["stand"] is not None:  # the vehicle stops: chainage holds, time goes on
+        s, length = d["stand"]
+        e = min(s + length, n)
+        cols["chainage_m"][s:e] = cols["chainage_m"][s]
+        cols["chainage_m"][e:] -= cols["chainage_m"][e] - cols["chainage_m"][s] if e < n else 0.0
+        cols["speed_kmh"][s:e] = 0.0
+    keep = np.ones(n, dtype=bool)
+    if d["gap"] is not None:  # a short gap in time_s (lost samples)
+        s, length = d["gap"]
+        keep[s : s + length] = False
+    if d["reverse"]:  # chainage reverses mid-run: invalid input
+        mid = n // 2
+        cols["chainage_m"][mid:] = cols["chainage_m"][mid] - (cols["chainage_m"][mid:] - cols["chainage_m"][mid])
+    out = pa.table({k: v[keep] for k, v in cols.items()}, schema=table.schema)
+    run = tmp_path / "dirty.parquet"
+    pq.write_table(out, run)
+    res = CliRunner().invoke(app, ["analyze", str(run), "-c", CFG_PATH, "-o", str(tmp_path / "o"), "--no-recording"])
+    if d["reverse"]:
+        assert res.exit_code == 3 and "chainage" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir())
+        return
+    assert res.exit_code == 0, res.output
+    results = pq.read_table(tmp_path / "o" / "dirty.results.parquet", columns=["time_s"])
+    assert results.num_rows == out.num_rows
+    events = (tmp_path / "o" / "dirty.events.csv").read_text().splitlines()
+    kinds = [line.split(",")[0] for line in events[1:]]
+    assert "hard_spot" not in kinds and "contact_loss" not in kinds, events  # no false alarms from dirt
+    if d["bursts"]:
+        assert "sensor_dropout" in kinds
+    if d["gap"] is not None:
+        assert "time_gap" in kinds
+
+
+# ------------------------------------------------------------------ truncated and corrupt files
+
+
+@given(cut=st.floats(0.0, 0.999), flip=st.one_of(st.none(), st.integers(0, 10**9)))
+@settings(max_examples=15)
+def test_truncated_or_corrupt_parquet_exits_3(tmp_path, clean_run, cut, flip):
+    tmp_path = Path(tempfile.mkdtemp(dir=tmp_path))  # one folder per example
+    path, _ = clean_run
+    data = bytearray(path.read_bytes())
+    if flip is None:
+        data = data[: int(cut * len(data))]
+    else:
+        data[flip % len(data)] ^= 0xA5
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(bytes(data))
+    res = CliRunner().invoke(app, ["analyze", str(bad), "-o", str(tmp_path / "o"), "--no-recording"])
+    if res.exit_code == 0:  # a flip in bytes nobody reads (padding, statistics) is harmless...
+        assert flip is not None
+        good = CliRunner().invoke(app, ["analyze", str(path), "-o", str(tmp_path / "g"), "--no-recording"])
+        assert good.exit_code == 0
+        a = pq.read_table(tmp_path / "o" / "bad.results.parquet")
+        b = pq.read_table(tmp_path / "g" / "clean.results.parquet")
+        assert a.equals(b)  # ...and must not change a number
+    else:
+        assert res.exit_code == 3, res.output
+        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.output
+
+
+# ------------------------------------------------------------------ faults while writing
+
+
+def test_full_output_directory_leaves_earlier_outputs(tmp_path, clean_run):
+    path, _ = clean_run
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN)")
+    try:
+        tiny = simulate_run(CFG, length_m=4, speed_kmh=160, seed=1)
+        tiny_path = tmp_path / "clean.parquet"  # same stem as the big run: a rerun of the same name
+        tiny.write(tiny_path)
+        ok = CliRunner().invoke(app, ["analyze", str(tiny_path), "-o", str(mnt), "--no-recording"])
+        assert ok.exit_code == 0, ok.output
+        before = {p.name: p.read_bytes() for p in mnt.iterdir()}
+        res = CliRunner().invoke(app, ["analyze", str(path), "-o", str(mnt), "--no-recording"])
+        assert res.exit_code == 3, res.output
+        assert "No space left" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+        assert {p.name: p.read_bytes() for p in mnt.iterdir()} == before  # nothing partial, nothing lost
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_interrupted_run_leaves_no_partial_output(tmp_path, sig, code):
+    run = tmp_path / "long.parquet"
+    simulate_run(CFG, length_m=2500, speed_kmh=160, seed=2).write(run)
+    before = _sha(run)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "long.summary.json").write_text("earlier")
+    ocsw = os.path.join(os.path.dirname(sys.executable), "ocsw")
+    proc = subprocess.Popen([ocsw, "analyze", str(run), "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.fail("the analysis finished before the signal; make the run longer")
+    assert proc.returncode == code, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert sorted(p.name for p in out.iterdir()) == ["long.summary.json"]  # no partial, no temporary files
+    assert (out / "long.summary.json").read_text() == "earlier"
+    assert _sha(run) == before
