@@ -8,7 +8,7 @@ import signal
 import typer
 
 from .. import __version__
-from . import analyze_cmd, batch_cmd, compare_cmd, demo_cmd, model_cmd, report_cmd, simulate_cmd
+from . import analyze_cmd, batch_cmd, calibrate_cmd, compare_cmd, demo_cmd, model_cmd, report_cmd, simulate_cmd
 from .common import STATE
 
 app = typer.Typer(
@@ -41,6 +41,7 @@ def _root(
 
 app.command("analyze")(analyze_cmd.analyze)
 app.command("batch")(batch_cmd.batch)
+app.command("calibrate")(calibrate_cmd.calibrate)
 app.command("compare")(compare_cmd.compare)
 app.command("demo")(demo_cmd.demo)
 app.command("model")(model_cmd.model)
