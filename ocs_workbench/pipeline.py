@@ -269,10 +269,14 @@ def analyze(
                 contact_position_m=est.contact_position_m, wire_height_m=est.wire_height_m,
                 accel_max_m_s2=est.accel_max_m_s2,
             )  # fmt: skip
+            frame_missing = np.isnan(core.frame_range_m)  # frame lasers' dropouts are reported too
             raw += quality_runs_block(
                 row_offset=core.row_offset, chainage_m=core.chainage_m, time_s=core.time_s,
-                laser_columns=core.laser_columns or [las.column for las in cfg.sensors.laser],
-                dropout=est.dropout_mask, spike=est.spike_mask, valid=est.valid, standstill=~moving,
+                laser_columns=[*(core.laser_columns or [las.column for las in cfg.sensors.laser]),
+                               *(core.frame_columns or [las.column for las in cfg.sensors.frame_laser])],
+                dropout=np.concatenate([est.dropout_mask, frame_missing], axis=1),
+                spike=np.concatenate([est.spike_mask, np.zeros_like(frame_missing)], axis=1),
+                valid=est.valid, standstill=~moving,
             )  # fmt: skip
             n_gaps += core.quality.n_time_gaps
             implausible.update(core.quality.implausible_count)
