@@ -142,6 +142,7 @@ class EstimationConfig:
 
     estimator: str = "auto"  # auto | newton_euler | point_load | transfer_matrix
     force_band_hz: float = 200.0  # wide band of contact_force_N
+    inertia_band_hz: float = 300.0  # band of the strip accelerations in the inertia correction
     stats_band_hz: float = 20.0  # band of force statistics and of the contact position
     filter_order: int = 4  # Butterworth order of every zero-phase low-pass
     spike_threshold_mm: float = 1.0  # a sample this far from its running median is a spike...
@@ -151,7 +152,8 @@ class EstimationConfig:
 
     def _validate(self, where: str) -> None:
         _choice(self, where, "estimator", ("auto", "newton_euler", "point_load", "transfer_matrix"))
-        _positive(self, where, "force_band_hz", "stats_band_hz", "spike_threshold_mm", "spike_mad_factor")
+        _positive(self, where, "force_band_hz", "inertia_band_hz", "stats_band_hz", "spike_threshold_mm")
+        _positive(self, where, "spike_mad_factor")
         if self.max_bridge_s < 0:
             raise ConfigError(f"{where}.max_bridge_s: must be >= 0, got {self.max_bridge_s}")
         if not 1 <= self.filter_order <= 8:

@@ -52,7 +52,7 @@ class Estimate:
     contact_position_m : ndarray, shape (n,)
         Contact point across the strip (stagger), statistics band; NaN without contact.
     wire_height_m : ndarray, shape (n,)
-        Contact-wire height above rail at the contact point.
+        Contact-wire height above rail at the contact point, statistics band (0–20 Hz).
     accel_m_s2 : ndarray, shape (n, n_lasers)
         Band-limited vertical strip acceleration per laser (up positive); NaN where that laser was
         not measured (with the filter's margin).
@@ -349,7 +349,7 @@ def estimate_run(
     basis = shape_basis(model, x_l)
     y_filled = fill_missing_lasers(y, basis)  # for the modal motion only; the fit uses measured lasers
     c_abs, abs_ok = _basis_coordinates(-y_filled, psi_l)
-    band = min(est_cfg.force_band_hz, 0.45 * fs)
+    band = min(est_cfg.inertia_band_hz, 0.45 * fs)  # the inertia correction's band (wider than the output's)
     c_abs_dd = second_difference(lowpass(_fill_rows(c_abs, abs_ok), fs, band, est_cfg.filter_order), fs)
     # K⁻¹ M Ψ = Ψ diag(1/ω²) and K⁻¹ C Ψ = Ψ diag(2ζ/ω) (modal damping): the inertia and damping
     # loads' static response is Ψ·q_dyn with q_dyn = c̈_abs/ω² + 2ζ ċ_rel/ω, per sample (n, k)
@@ -421,7 +421,8 @@ def estimate_run(
     g_aa = model.self_flexibility(a_eval)
     v_a = p_wide * g_aa - np.einsum("nk,nk->n", model.at_points(a_eval, psi), q_dyn)
     b_a = line[:, 0] + line[:, 1] * a_eval
-    wire = b_a - v_a + cfg.sensors.strip_height_m
+    # the wire height is geometry, like the stagger: reported in the statistics band
+    wire = lowpass(b_a - v_a, fs, stats_band, order) + cfg.sensors.strip_height_m
     wire = np.where(np.isfinite(a_stats), wire, np.nan)
 
     # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape

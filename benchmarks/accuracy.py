@@ -1,0 +1,122 @@
+"""Estimator accuracy against the simulator's truth, per frame mode and laser noise (issue 4).
+
+For ``measured`` and ``free`` frames: a 1 km track run at 160 km/h with three hard spots, noise
+1 / 3 / 10 µm; errors of the 0–20 Hz and 0–200 Hz force (rms, % of the mean force), the stagger
+and the wire height (rms, mm, where the 0–20 Hz force is above 20 N) and the hard-spot peak force
+(largest |error| of the 0–200 Hz peak, %). For the ``fixed`` rig (the paper's section 5): static
+holds, including the paper's 110 N at −0.25 m, with the point-load fit and with the paper's
+transfer matrix. Targets (issue 4): measured at 10 µm: ≤ 0.5 % / ≤ 3 %, stagger ≤ 5 mm,
+height ≤ 2 mm, hard-spot peak within 5 %; free at 1 µm: ≤ 1 % (0–20 Hz), stagger ≤ 5 mm;
+fixed: 110 N within 0.2 %, every hold within 0.5 %.
+
+Usage: ``python benchmarks/accuracy.py [--length-m 1000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ocs_workbench.config import load_config  # noqa: E402
+from ocs_workbench.estimate.estimator import estimate_run  # noqa: E402
+from ocs_workbench.estimate.filters import lowpass  # noqa: E402
+from ocs_workbench.simulate import simulate_lab_run, simulate_run  # noqa: E402
+
+SPOTS = [(250.0, 700.0, 0.006), (520.0, 900.0, 0.005), (810.0, 600.0, 0.008)]
+
+
+def _inputs(cfg, sim):
+    c = sim.columns
+    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
+    if cfg.sensors.frame_mode == "measured":
+        frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
+    else:
+        frames = np.zeros((len(lasers), 0))
+    return c["time_s"], lasers, frames
+
+
+def _rms(x) -> float:
+    return float(np.sqrt(np.nanmean(np.square(x))))
+
+
+def track(mode: str, noise_um: float, length_m: float) -> dict[str, float]:
+    cfg = load_config(ROOT / "configs" / "default.toml")
+    if mode != "measured":
+        cfg = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, frame_mode=mode))
+    spots = [s for s in SPOTS if s[0] < length_m - 50]
+    sim = simulate_run(cfg, length_m=length_m, speed_kmh=160, seed=42, noise_um=noise_um, hard_spots=spots,
+                       contact_losses=[], dropouts=False, spikes=False)  # fmt: skip
+    est = estimate_run(*_inputs(cfg, sim), cfg)
+    tr, fs = sim.truth, sim.fs_hz
+    p = tr["contact_force_N"]
+    sl = slice(int(0.3 * fs), -int(0.3 * fs))
+    mean = p.mean()
+    p20, p200 = lowpass(p, fs, 20.0), lowpass(p, fs, 200.0)
+    contact = p20[sl] > 20
+    out = {
+        "force_0_20_pct": 100 * _rms(est.contact_force_stats_N[sl] - p20[sl]) / mean,
+        "force_0_200_pct": 100 * _rms(est.contact_force_N[sl] - p200[sl]) / mean,
+        "stagger_mm": 1000 * _rms((est.contact_position_m[sl] - tr["contact_position_m"][sl])[contact]),
+        "height_mm": 1000 * _rms((est.wire_height_m[sl] - tr["wire_height_m"][sl])[contact]),
+    }
+    worst = 0.0
+    ch = sim.columns["chainage_m"]
+    for c, *_ in spots:
+        w = np.abs(ch - c) < 2.0
+        truth_peak, est_peak = p200[w].max(), est.contact_force_N[w].max()
+        worst = max(worst, abs(est_peak / truth_peak - 1))
+    out["hard_spot_peak_pct"] = 100 * worst
+    return out
+
+
+def fixed(noise_um: float) -> dict[str, float]:
+    cfg = load_config(ROOT / "configs" / "paper-section5.toml")
+    holds = [(110.0, -0.25, 1.0, 3.0)] + [
+        (f, x, 4.0 + 3 * i, 6.0 + 3 * i)
+        for i, (f, x) in enumerate([(150, -0.4), (150, -0.2), (150, 0.0), (150, 0.2), (150, 0.4), (80, -0.3),
+                                    (200, 0.1), (120, 0.35)])
+    ]  # fmt: skip
+    sim = simulate_lab_run(cfg, holds, noise_um=noise_um, seed=3)
+    out = {}
+    for estimator in ("point_load", "transfer_matrix"):
+        c2 = dataclasses.replace(cfg, estimation=dataclasses.replace(cfg.estimation, estimator=estimator))
+        est = estimate_run(*_inputs(c2, sim), c2)
+        t = sim.columns["time_s"]
+        errs = []
+        for force, _x, start, end in holds:
+            w = (t > start + 0.6) & (t < end - 0.1)
+            errs.append(100 * (np.mean(est.contact_force_stats_N[w]) / force - 1))
+        out[f"{estimator}_110N_pct"] = errs[0]
+        out[f"{estimator}_worst_hold_pct"] = max(abs(e) for e in errs)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--length-m", type=float, default=1000.0)
+    args = ap.parse_args()
+    print(f"{'frame':<9}{'noise um':>9}{'F 0-20 %':>10}{'F 0-200 %':>11}{'stagger mm':>12}{'height mm':>11}"
+          f"{'spot peak %':>13}")  # fmt: skip
+    for mode in ("measured", "free"):
+        for noise in (1.0, 3.0, 10.0):
+            r = track(mode, noise, args.length_m)
+            print(
+                f"{mode:<9}{noise:>9g}{r['force_0_20_pct']:>10.4f}{r['force_0_200_pct']:>11.3f}"
+                f"{r['stagger_mm']:>12.2f}{r['height_mm']:>11.2f}{r['hard_spot_peak_pct']:>13.2f}"
+            )
+    print(f"\n{'fixed rig':<12}{'noise um':>9}{'110 N @ -0.25 m %':>19}{'worst hold %':>14}")
+    for noise in (1.0, 3.0, 10.0):
+        r = fixed(noise)
+        for est in ("point_load", "transfer_matrix"):
+            print(f"{est:<12}{noise:>9g}{r[f'{est}_110N_pct']:>19.5f}{r[f'{est}_worst_hold_pct']:>14.5f}")
+
+
+if __name__ == "__main__":
+    main()
