@@ -185,6 +185,7 @@ def test_analyze_dirty_runs_never_crashes_or_false_alarms(tmp_path, clean_run, d
         e = min(s + length, n)
         cols["chainage_m"][s:e] = cols["chainage_m"][s]
         cols["chainage_m"][e:] -= cols["chainage_m"][e] - cols["chainage_m"][s] if e < n else 0.0
+        cols["chainage_m"] = np.maximum.accumulate(cols["chainage_m"])  # no 1-ulp reversal at the restart
         cols["speed_kmh"][s:e] = 0.0
     keep = np.ones(n, dtype=bool)
     if d["gap"] is not None:  # a short gap in time_s (lost samples)
