@@ -60,16 +60,6 @@ class SecondOrder:
         return out
 
 
-def _hermite(nodes: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Element index and the four Hermite shape values at ``x`` (as ``StripModel.interpolation``)."""
-    e = np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, len(nodes) - 2)
-    h = nodes[e + 1] - nodes[e]
-    s = (x - nodes[e]) / h
-    s2, s3 = s * s, s * s * s
-    nv = np.stack([1 - 3 * s2 + 2 * s3, h * (s - 2 * s2 + s3), 3 * s2 - 2 * s3, h * (s3 - s2)], axis=1)
-    return e, nv
-
-
 def _element_table(table: np.ndarray) -> np.ndarray:
     """Per-element rows of a (n_dof, m) table: shape (n_elements, 4, m)."""
     n_el = table.shape[0] // 2 - 1
@@ -171,7 +161,7 @@ class StripDynamics:
             Relative deflection at the contact point, m, positive down.
         """
         n_m, n_l = self.n_modes, len(self.laser_x)
-        e, nv = _hermite(self._nodes, x_c)
+        e, nv = self.model.hermite(x_c)
         g = _gather(self._table_e, e, nv)
         phi_c = g[:, :n_m]
         f_col = force[:, None]
@@ -199,7 +189,7 @@ class StripDynamics:
 
     def start(self, x_c0: float, force0: float, frame_acc0: float = 0.0, roll_acc0: float = 0.0) -> None:
         """Static equilibrium under the initial load."""
-        e, nv = _hermite(self._nodes, np.array([x_c0]))
+        e, nv = self.model.hermite(np.array([x_c0]))
         phi_c = _gather(self._phi_e, e, nv)[0]
         self.oscillators.start(phi_c * force0 + frame_acc0 * self.g_heave + roll_acc0 * self.g_pitch)
 

@@ -1,0 +1,63 @@
+"""Estimator throughput on one core: samples per second of ``estimate_run`` per frame mode (issue 4).
+
+Simulates (in memory) a run of ``--rows`` samples at 5 kHz and times ``estimate_run`` on it,
+``--repeat`` times per frame mode; prints the median rate and the ratio to the targets
+(measured ≥ 1e6 samples/s, free ≥ 3e5 samples/s). Set OMP/BLAS threads to 1 for one core
+(done below before numpy is imported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ocs_workbench.config import load_config  # noqa: E402
+from ocs_workbench.estimate.estimator import estimate_run  # noqa: E402
+from ocs_workbench.model.response import build_model  # noqa: E402
+from ocs_workbench.simulate import simulate_run  # noqa: E402
+
+TARGETS = {"measured": 1e6, "free": 3e5, "fixed": 1e6}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", type=int, default=500_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cfg = load_config(ROOT / "configs" / "default.toml")
+    length = args.rows / 5000 * 160 / 3.6
+    sim = simulate_run(cfg, length_m=length, speed_kmh=160, seed=1)
+    c = sim.columns
+    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
+    frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
+    print(f"{sim.n_samples:,} samples, 5 strip lasers, 2 frame lasers, dirt on")
+    print(f"{'frame':<10}{'median s':>10}{'samples/s':>14}{'target':>12}{'ratio':>8}")
+    for mode in ("measured", "free"):
+        m_cfg = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, frame_mode=mode))
+        model = build_model(m_cfg)
+        fr = frames if mode == "measured" else np.zeros((len(lasers), 0))
+        times = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            estimate_run(c["time_s"], lasers, fr, m_cfg, model=model)
+            times.append(time.perf_counter() - t0)
+        med = statistics.median(times)
+        rate = sim.n_samples / med
+        print(f"{mode:<10}{med:>10.2f}{rate:>14,.0f}{TARGETS[mode]:>12,.0f}{rate / TARGETS[mode]:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()
