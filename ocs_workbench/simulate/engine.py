@@ -1,0 +1,135 @@
+"""The simulation engine: drive -> strip dynamics -> lasers, block by block with carried state."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+
+from ..estimate.filters import band_limited_acceleration
+from .drives import _LabDrive, _Setup
+from .dynamics import FrameFollower, StripDynamics
+from .sensors import apply_dirt, heights_to_ranges_mm
+from .writer import TRUTH_UNITS
+
+
+def _blocks(setup: _Setup) -> Iterator[dict[str, np.ndarray]]:
+    """Noiseless per-sample blocks at the output rate (heights, truth, kinematics)."""
+    cfg = setup.cfg
+    k = setup.oversample
+    fs_int = setup.fs_hz * k
+    dyn = StripDynamics(cfg, fs_int)
+    follower = FrameFollower(setup.frame_f_hz, setup.frame_zeta, fs_int) if setup.moving_frame else None
+    laser_x = dyn.laser_x
+    frame_x = np.asarray([las.x_m for las in cfg.sensors.frame_laser], dtype=float)
+    drive = setup.drive
+    w_roll = 2 * np.pi * setup.roll_hz
+    started = False
+    for j0 in range(0, setup.n_samples, setup.block_rows):
+        nb = min(setup.block_rows, setup.n_samples - j0)
+        t = np.arange(j0 * k, (j0 + nb) * k, dtype=np.int64) / fs_int
+        c, v = drive.kinematics(t)
+        sp = None
+        if isinstance(drive, _LabDrive):
+            x_c, p = drive.contact_and_force(t)
+        else:
+            sp = drive.line.span(c)
+            x_c = drive.contact(c, sp)
+            p = drive.force(t, c, v, sp)
+        if follower is not None:
+            target = drive.line.height(c, sp) - setup.frame_offset_m
+            if not started:
+                follower.start(float(target[0]))
+            b0, _, b_acc = follower.run(target)
+        else:
+            b0 = np.full(len(t), setup.frame_const_m)
+            b_acc = np.zeros(len(t))
+        if setup.roll_rad:
+            theta = setup.roll_rad * np.sin(w_roll * t)
+            theta_acc = -(w_roll**2) * theta
+        else:
+            theta = np.zeros(len(t))
+            theta_acc = theta
+        if not started:
+            dyn.start(float(x_c[0]), float(p[0]), float(b_acc[0]), float(theta_acc[0]))
+            started = True
+        u_l, u_c = dyn.step(x_c, p, b_acc, theta_acc)
+        sl = slice(None, None, k)
+        z_l = (b0[:, None] + theta[:, None] * laser_x[None, :] - u_l)[sl]
+        z_f = (b0[:, None] + theta[:, None] * frame_x[None, :])[sl]
+        z_c = (b0 + theta * x_c - u_c)[sl]
+        yield {
+            "time_s": np.arange(j0, j0 + nb, dtype=np.int64) / setup.fs_hz,
+            "chainage_m": c[sl],
+            "speed_kmh": v[sl],
+            "contact_force_N": p[sl],
+            "contact_position_m": x_c[sl],
+            "wire_height_m": z_c + cfg.sensors.strip_height_m,
+            "frame_accel_m_s2": b_acc[sl],
+            "frame_height_m": b0[sl],
+            "_z_lasers": z_l,
+            "_z_frame": z_f,
+        }
+
+
+def _with_accel(blocks: Iterator[dict[str, np.ndarray]], fs_hz: float, band_hz: float) -> Iterator[dict]:
+    """Add ``accel_max_m_s2`` computed on overlapping windows (identical to a whole-run filter)."""
+    pad = max(64, math.ceil(15.0 / band_hz * fs_hz))
+    buf: dict[str, np.ndarray] | None = None
+    have_left = False
+
+    def emit(b: dict[str, np.ndarray], a: int, e: int) -> dict[str, np.ndarray]:
+        acc = band_limited_acceleration(b["_z_lasers"], fs_hz, band_hz)
+        out = {key: val[a:e] for key, val in b.items()}
+        out["accel_max_m_s2"] = np.max(np.abs(acc[a:e]), axis=1)
+        return out
+
+    for blk in blocks:
+        buf = blk if buf is None else {key: np.concatenate([buf[key], blk[key]]) for key in blk}
+        n = len(buf["time_s"])
+        a = pad if have_left else 0
+        e = n - pad
+        if e - a < pad:  # too short to emit yet
+            continue
+        yield emit(buf, a, e)
+        buf = {key: val[e - pad :] for key, val in buf.items()}
+        have_left = True
+    if buf is not None and len(buf["time_s"]):
+        a = pad if have_left else 0
+        yield emit(buf, a, len(buf["time_s"]))
+
+
+def _finish(setup: _Setup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dict, dict]]:
+    """Lasers with noise and dirt: yields (run columns, truth columns, noiseless heights)."""
+    cfg = setup.cfg
+    h0 = cfg.sensors.base_height_m
+    strip_off = np.asarray([las.offset_mm for las in cfg.sensors.laser], dtype=float)
+    frame_off = np.asarray([las.offset_mm for las in cfg.sensors.frame_laser], dtype=float)
+    names = [las.column for las in cfg.sensors.laser]
+    fnames = [las.column for las in cfg.sensors.frame_laser] if setup.measured else []
+    row = 0
+    for blk in blocks:
+        n = len(blk["time_s"])
+        ranges = heights_to_ranges_mm(blk["_z_lasers"], h0, strip_off)
+        if fnames:
+            ranges = np.hstack([ranges, heights_to_ranges_mm(blk["_z_frame"], h0, frame_off)])
+        ranges32 = ranges.astype(np.float32)
+        if setup.noise_um > 0:
+            noise = setup.noise_rng.standard_normal(ranges.shape, dtype=np.float32)
+            noise *= np.float32(setup.noise_um * 1e-3)
+            ranges32 += noise
+        drop, spike = apply_dirt(ranges32, row, setup.dirt)
+        run = {"time_s": blk["time_s"], "chainage_m": blk["chainage_m"], "speed_kmh": blk["speed_kmh"]}
+        for i, name in enumerate([*names, *fnames]):
+            run[name] = ranges32[:, i]
+        truth = {key: blk[key] for key in TRUTH_UNITS if key in blk}
+        truth["dropout"] = drop
+        truth["spike"] = spike
+        truth = {key: truth[key] for key in TRUTH_UNITS}
+        yield run, truth, {"strip": blk["_z_lasers"], "frame": blk["_z_frame"]}
+        row += n
+
+
+def _stream(setup: _Setup) -> Iterator[tuple[dict, dict, dict]]:
+    return _finish(setup, _with_accel(_blocks(setup), setup.fs_hz, setup.cfg.detection.accel_band_hz))

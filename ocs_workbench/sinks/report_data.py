@@ -1,0 +1,397 @@
+"""Loading analysed runs back from their output files for ``ocsw report`` and ``ocsw compare``:
+:func:`load_run` (summary, events and results checked against each other), and one bounded-memory
+pass over ``results.parquet`` (:func:`scan_results`: plot envelopes, the stagger profile)."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from ..detect.events import SEVERITIES
+from ..errors import InputDataError
+from .files import EVENT_COLUMNS
+
+_ARROW_ERRORS = (OSError, ValueError, TypeError, KeyError, pa.ArrowException)
+#: Columns of ``events.csv`` a report needs (contract §4).
+REQUIRED_EVENT_COLUMNS = EVENT_COLUMNS[:10]
+_EVENT_FLOATS = (
+    "chainage_start_m", "chainage_end_m", "chainage_peak_m", "time_peak_s", "peak_value", "threshold",
+    "time_start_s", "time_end_s", "duration_s",
+)  # fmt: skip
+#: ``results.parquet`` columns read for plots and profiles (the first five are required).
+RESULT_COLUMNS = (
+    "chainage_m", "contact_force_N", "contact_position_m", "wire_height_m", "accel_max_m_s2", "valid",
+    "contact_force_stats_N", "contact_loss",
+)  # fmt: skip
+#: Section/span statistics shown in tables and compared by ``ocsw compare``: key, label, unit.
+STATISTICS = (
+    ("mean_N", "mean", "N"),
+    ("std_N", "σ", "N"),
+    ("max_N", "max", "N"),
+    ("min_N", "min", "N"),
+    ("stat_max_N", "stat max", "N"),
+    ("stat_min_N", "stat min", "N"),
+    ("contact_loss_pct", "contact loss", "%"),
+    ("force_max_wide_N", "max (wide band)", "N"),
+    ("height_min_m", "height min", "m"),
+    ("height_max_m", "height max", "m"),
+    ("stagger_max_abs_m", "|stagger| max", "m"),
+    ("accel_max_m_s2", "accel max", "m/s²"),
+    ("coverage_pct", "coverage", "%"),
+)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+@dataclass
+class AnalysedRun:
+    """One analysed run, read back from its output files.
+
+    Attributes
+    ----------
+    summary_path, events_path, results_path : Path
+    summary : dict
+        The parsed ``summary.json``.
+    events : list of dict
+        ``events.csv`` rows, numeric fields as floats (NaN when empty), in file order.
+    """
+
+    summary_path: Path
+    events_path: Path
+    results_path: Path
+    summary: dict[str, Any]
+    events: list[dict[str, Any]]
+
+    @property
+    def header(self) -> dict[str, Any]:
+        return self.summary.get("header", {})
+
+    @property
+    def metadata(self) -> dict[str, str]:
+        return self.header.get("metadata") or {}
+
+    @property
+    def run_id(self) -> str:
+        return str(self.metadata.get("ocsw.run_id") or self.summary_path.name.removesuffix(".summary.json"))
+
+    @property
+    def line(self) -> str | None:
+        line = self.metadata.get("ocsw.line")
+        return str(line) if line else None
+
+    @property
+    def label(self) -> str:
+        return self.run_id
+
+    @property
+    def direction(self) -> int:
+        d = self.header.get("direction")
+        if d in (1, -1):
+            return int(d)
+        a, b = self.header.get("chainage_start_m"), self.header.get("chainage_end_m")
+        return -1 if (a is not None and b is not None and b < a) else 1
+
+    @property
+    def fs_hz(self) -> float:
+        return float(self.header.get("fs_hz") or 0.0)
+
+    @property
+    def sections(self) -> list[dict[str, Any]]:
+        return list(self.summary.get("sections") or [])
+
+    @property
+    def spans(self) -> list[dict[str, Any]]:
+        return list(self.summary.get("spans") or [])
+
+    @property
+    def masts(self) -> list[tuple[str, float]]:
+        """Mast ids and chainages recovered from the span table (sorted by chainage)."""
+        out: dict[str, float] = {}
+        for sp in self.spans:
+            parts = str(sp.get("span", "")).split("-")
+            if len(parts) == 2:
+                out.setdefault(parts[0], float(sp["chainage_start_m"]))
+                out.setdefault(parts[1], float(sp["chainage_end_m"]))
+        return sorted(out.items(), key=lambda kv: kv[1])
+
+    @property
+    def chainage_range_m(self) -> tuple[float, float]:
+        a = _num_or_none(self.header.get("chainage_start_m"))
+        b = _num_or_none(self.header.get("chainage_end_m"))
+        if a is None or b is None:
+            a, b = self._scanned_range()
+        return (min(a, b), max(a, b))
+
+    def _scanned_range(self) -> tuple[float, float]:
+        lo, hi = math.inf, -math.inf
+        for batch in iter_results(self.results_path, ["chainage_m"]):
+            c = batch["chainage_m"]
+            c = c[np.isfinite(c)]
+            if len(c):
+                lo, hi = min(lo, float(c.min())), max(hi, float(c.max()))
+        if not math.isfinite(lo):
+            raise InputDataError(f"{self.results_path}: no finite chainage")
+        return lo, hi
+
+
+def _num_or_none(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def load_run(summary_path: str | Path) -> AnalysedRun:
+    """Read a ``<stem>.summary.json`` and check that the outputs it names are beside it.
+
+    Raises :class:`InputDataError` (exit 3) naming the file for anything missing or unreadable,
+    and when ``results.parquet`` does not belong to the summary (row count or source sha256).
+    """
+    path = Path(summary_path)
+    if not path.is_file():
+        raise InputDataError(f"{path}: summary not found")
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputDataError(f"{path}: not a readable summary.json ({type(exc).__name__}: {exc})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("header"), dict):
+        raise InputDataError(f"{path}: not an ocsw summary (no 'header' object)")
+    for key in ("sections", "thresholds"):
+        if key not in summary:
+            raise InputDataError(f"{path}: summary has no '{key}' (not written by ocsw analyze?)")
+    for key in ("sections", "spans"):
+        rows = summary.get(key) or []
+        if not isinstance(rows, list):
+            raise InputDataError(f"{path}: summary '{key}' is not a list")
+        for i, row in enumerate(rows):
+            ok = isinstance(row, dict) and all(
+                _num_or_none(row.get(k)) is not None for k in ("chainage_start_m", "chainage_end_m")
+            )
+            if not ok:
+                raise InputDataError(f"{path}: summary {key}[{i}] has no numeric chainage_start_m/chainage_end_m")
+    outputs = summary.get("outputs")
+    stem = path.name.removesuffix(".summary.json")
+    if not isinstance(outputs, dict):
+        outputs = {"events": f"{stem}.events.csv", "results": f"{stem}.results.parquet"}
+    paths: dict[str, Path] = {}
+    for key in ("events", "results"):
+        name = outputs.get(key)
+        if not name:
+            raise InputDataError(f"{path}: summary 'outputs' names no '{key}' file")
+        sibling = path.parent / Path(str(name)).name
+        if not sibling.is_file():
+            raise InputDataError(f"{path}: its {key} file {sibling.name} is missing (expected beside the summary)")
+        paths[key] = sibling
+    events = _read_events(paths["events"])
+    run = AnalysedRun(path, paths["events"], paths["results"], summary, events)
+    _check_results(run)
+    return run
+
+
+def _read_events(path: Path) -> list[dict[str, Any]]:
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            names = reader.fieldnames or []
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputDataError(f"{path}: not a readable events.csv ({type(exc).__name__}: {exc})") from None
+    missing = [c for c in REQUIRED_EVENT_COLUMNS if c not in names]
+    if missing:
+        raise InputDataError(f"{path}: events.csv has no column '{missing[0]}'")
+    out = []
+    for i, row in enumerate(rows):
+        ev: dict[str, Any] = {k: (v if v is not None else "") for k, v in row.items() if k is not None}
+        for key in _EVENT_FLOATS:
+            text = str(ev.get(key, "") or "").strip()
+            try:
+                ev[key] = float(text) if text else math.nan
+            except ValueError:
+                raise InputDataError(f"{path}: row {i + 2}: {key} is not a number ({text!r})") from None
+        if ev.get("severity") not in SEVERITIES:
+            raise InputDataError(f"{path}: row {i + 2}: unknown severity {ev.get('severity')!r}")
+        out.append(ev)
+    return out
+
+
+def _check_results(run: AnalysedRun) -> None:
+    import pyarrow.parquet as pq
+
+    path = run.results_path
+    try:
+        pf = pq.ParquetFile(path)
+    except _ARROW_ERRORS as exc:
+        raise InputDataError(f"{path}: not a readable results.parquet ({type(exc).__name__}: {exc})") from None
+    names = set(pf.schema_arrow.names)
+    for col in RESULT_COLUMNS[:6]:
+        if col not in names:
+            raise InputDataError(f"{path}: results.parquet has no column '{col}'")
+    rows = run.header.get("rows")
+    if rows is not None and int(rows) != pf.metadata.num_rows:
+        raise InputDataError(
+            f"{path}: {pf.metadata.num_rows} rows but {run.summary_path.name} describes {rows}: "
+            "the files come from different analyses"
+        )
+    meta = {k.decode(errors="replace"): v.decode(errors="replace") for k, v in (pf.metadata.metadata or {}).items()}
+    sha = meta.get("ocsw.source_sha256")
+    if sha and run.header.get("input_sha256") and sha != run.header["input_sha256"]:
+        raise InputDataError(f"{path}: analysed another input than {run.summary_path.name} (source sha256 differs)")
+
+
+def iter_results(path: Path, columns: list[str], batch_rows: int = 262_144):
+    """Yield ``{column: ndarray}`` batches of ``results.parquet`` (bounded memory, file order)."""
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(path)
+        names = set(pf.schema_arrow.names)
+        cols = [c for c in columns if c in names]
+        for batch in pf.iter_batches(batch_size=batch_rows, columns=cols):
+            out = {}
+            for name, col in zip(batch.schema.names, batch.columns, strict=True):
+                arr = col.to_numpy(zero_copy_only=False)
+                out[name] = arr.astype(bool) if name in ("valid", "contact_loss") else arr.astype(np.float64)
+            yield out
+    except _ARROW_ERRORS as exc:
+        raise InputDataError(f"{path}: not a readable results.parquet ({type(exc).__name__}: {exc})") from None
+
+
+class Binned:
+    """Min, max, sum and count of ``y`` per equal-width bin of ``x``, accumulated batch by batch.
+
+    Bin ``k`` covers ``[lo + k·width, lo + (k+1)·width)``; values outside go to the end bins.
+    """
+
+    def __init__(self, lo: float, width: float, n: int) -> None:
+        self.lo, self.width, self.n = float(lo), float(width), int(max(n, 1))
+        self.min = np.full(self.n, np.inf)
+        self.max = np.full(self.n, -np.inf)
+        self.sum = np.zeros(self.n)
+        self.count = np.zeros(self.n, np.int64)
+
+    def add(self, x: np.ndarray, y: np.ndarray) -> None:
+        ok = np.isfinite(x) & np.isfinite(y)
+        if not ok.all():
+            x, y = x[ok], y[ok]
+        if len(x) == 0:
+            return
+        idx = np.clip(np.floor((x - self.lo) / self.width), 0, self.n - 1).astype(np.int64)
+        # rows of one bin are contiguous for a monotonic chainage: reduce runs, then scatter
+        starts = np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]])
+        bins = idx[starts]
+        np.minimum.at(self.min, bins, np.minimum.reduceat(y, starts))
+        np.maximum.at(self.max, bins, np.maximum.reduceat(y, starts))
+        np.add.at(self.sum, bins, np.add.reduceat(y, starts))
+        np.add.at(self.count, bins, np.diff(np.r_[starts, len(idx)]))
+
+    def envelope(self) -> dict[str, Any]:
+        """Non-empty bins: centres ``x``, ``min``, ``max`` and ``bin_m`` (for plots)."""
+        k = np.flatnonzero(self.count > 0)
+        return {"x": self.lo + (k + 0.5) * self.width, "min": self.min[k], "max": self.max[k], "bin_m": self.width}
+
+    def means(self, min_count: int = 1) -> dict[int, float]:
+        """Mean per bin with at least ``min_count`` values, keyed by ``round(lo/width) + k``."""
+        base = round(self.lo / self.width)
+        k = np.flatnonzero(self.count >= min_count)
+        return {int(base + i): float(v) for i, v in zip(k, self.sum[k] / self.count[k], strict=True)}
+
+
+def _masked(values: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    return values if valid is None else np.where(valid, values, np.nan)
+
+
+def scan_results(
+    run: AnalysedRun,
+    *,
+    envelope_range: tuple[float, float] | None = None,
+    n_bins: int = 2000,
+    profile_bin_m: float | None = None,
+    mapping: Any = None,
+) -> dict[str, Any]:
+    """One pass over ``results.parquet``: plot envelopes and/or the line-frame stagger profile.
+
+    Only valid rows count. ``series`` holds min/max envelopes over ``n_bins`` bins of
+    ``envelope_range``; ``profile`` the mean line-frame stagger (``contact_position_m`` ×
+    direction) per ``profile_bin_m`` bin of chainage, mapped through ``mapping`` when given.
+    """
+    series_cols = {
+        "force_wide_N": "contact_force_N",
+        "force_stats_N": "contact_force_stats_N",
+        "stagger_line_frame_m": "contact_position_m",
+        "wire_height_m": "wire_height_m",
+        "accel_max_m_s2": "accel_max_m_s2",
+    }
+    env: dict[str, Binned] = {}
+    if envelope_range is not None:
+        lo, hi = envelope_range
+        width = (hi - lo) / n_bins if hi > lo else 1.0
+        env = {name: Binned(lo, width, n_bins) for name in series_cols}
+    prof = None
+    if profile_bin_m is not None:
+        a, b = run.chainage_range_m
+        if mapping is not None:
+            a, b = sorted((float(mapping(a)), float(mapping(b))))
+        start = (math.floor(a / profile_bin_m) - 2) * profile_bin_m
+        prof = Binned(start, profile_bin_m, math.ceil((b - start) / profile_bin_m) + 3)
+    seen: set[str] = set()
+    for batch in iter_results(run.results_path, list(RESULT_COLUMNS)):
+        seen.update(batch)
+        c = batch["chainage_m"]
+        valid = batch.get("valid")
+        for name, binned in env.items():
+            col = series_cols[name]
+            if col in batch:
+                y = batch[col] * run.direction if name == "stagger_line_frame_m" else batch[col]
+                binned.add(c, _masked(y, valid))
+        if prof is not None:
+            x = c if mapping is None else np.asarray(mapping(c), dtype=float)
+            prof.add(x, _masked(batch["contact_position_m"] * run.direction, valid))
+    out: dict[str, Any] = {}
+    if env:
+        out["series"] = {name: (b.envelope() if series_cols[name] in seen else None) for name, b in env.items()}
+    if prof is not None:
+        out["profile"] = prof.means(min_count=5)
+    return out
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def ranked_events(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Events most severe first, then by peak/threshold, then along the line (the order of
+    :func:`ocs_workbench.detect.events.rank`); each gets ``rank`` (1-based) and ``ratio`` =
+    |peak| / threshold (None without a threshold)."""
+
+    def ratio(ev: dict[str, Any]) -> float | None:
+        thr, peak = ev["threshold"], ev["peak_value"]
+        if not (math.isfinite(thr) and thr != 0 and math.isfinite(peak)):
+            return None
+        return abs(peak) / thr
+
+    def key(ev: dict[str, Any]) -> tuple:
+        r = ratio(ev)
+        c = ev["chainage_peak_m"]
+        return (-SEVERITIES.index(ev["severity"]), -(r or 0.0), c if math.isfinite(c) else math.inf)
+
+    out = []
+    for k, ev in enumerate(sorted(events, key=key), start=1):
+        row = dict(ev)
+        row["rank"] = k
+        row["ratio"] = ratio(ev)
+        out.append(row)
+    return out
