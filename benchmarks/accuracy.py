@@ -33,13 +33,7 @@ SPOTS = [(250.0, 700.0, 0.006), (520.0, 900.0, 0.005), (810.0, 600.0, 0.008)]
 
 
 def _inputs(cfg, sim):
-    c = sim.columns
-    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
-    if cfg.sensors.frame_mode == "measured":
-        frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
-    else:
-        frames = np.zeros((len(lasers), 0))
-    return c["time_s"], lasers, frames
+    return sim.ranges_m(cfg)
 
 
 def _rms(x) -> float:

@@ -40,9 +40,7 @@ def main() -> None:
     cfg = load_config(ROOT / "configs" / "default.toml")
     length = args.rows / 5000 * 160 / 3.6
     sim = simulate_run(cfg, length_m=length, speed_kmh=160, seed=1)
-    c = sim.columns
-    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
-    frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
+    time_s, lasers, frames = sim.ranges_m(cfg)
     print(f"{sim.n_samples:,} samples, 5 strip lasers, 2 frame lasers, dirt on")
     print(f"{'frame':<10}{'median s':>10}{'samples/s':>14}{'target':>12}{'ratio':>8}")
     for mode in ("measured", "free"):
@@ -52,7 +50,7 @@ def main() -> None:
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            estimate_run(c["time_s"], lasers, fr, m_cfg, model=model)
+            estimate_run(time_s, lasers, fr, m_cfg, model=model)
             times.append(time.perf_counter() - t0)
         med = statistics.median(times)
         rate = sim.n_samples / med

@@ -34,13 +34,7 @@ def _with(cfg, section, **kw):
 
 
 def _inputs(cfg, sim):
-    c = sim.columns
-    lasers = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.laser], 1) / 1000
-    if cfg.sensors.frame_mode == "measured":
-        frames = np.stack([c[las.column].astype(float) + las.offset_mm for las in cfg.sensors.frame_laser], 1) / 1000
-    else:
-        frames = np.zeros((len(lasers), 0))
-    return c["time_s"], lasers, frames
+    return sim.ranges_m(cfg)
 
 
 def _rms(x):

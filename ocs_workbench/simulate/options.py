@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import Config
 from ..errors import UsageError, suggest
 from .line import ForceModel, Overbridge
 from .writer import _Sink
@@ -103,6 +104,19 @@ class SimulatedRun:
     metadata: dict[str, str]
     fs_hz: float
     row_group_rows: int = 65_536
+
+    def ranges_m(self, cfg: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The estimator's inputs, as the reader would give them: ``time_s`` (n,), strip-laser
+        ranges (n, L) and frame-laser ranges (n, F; (n, 0) unless the frame is measured), m with
+        the config's offsets applied."""
+        c = self.columns
+
+        def ranges(lasers) -> np.ndarray:
+            cols = [c[las.column].astype(float) + las.offset_mm for las in lasers]
+            return np.stack(cols, axis=1) / 1000.0 if cols else np.zeros((self.n_samples, 0))
+
+        frames = cfg.sensors.frame_laser if cfg.sensors.frame_mode == "measured" else ()
+        return c["time_s"], ranges(cfg.sensors.laser), ranges(frames)
 
     @property
     def n_samples(self) -> int:
