@@ -8,7 +8,17 @@ import signal
 import typer
 
 from .. import __version__
-from . import analyze_cmd, batch_cmd, calibrate_cmd, compare_cmd, demo_cmd, model_cmd, report_cmd, simulate_cmd
+from . import (
+    analyze_cmd,
+    batch_cmd,
+    calibrate_cmd,
+    compare_cmd,
+    demo_cmd,
+    model_cmd,
+    report_cmd,
+    simulate_cmd,
+    view_cmd,
+)
 from .common import STATE
 
 app = typer.Typer(
@@ -47,6 +57,7 @@ app.command("demo")(demo_cmd.demo)
 app.command("model")(model_cmd.model)
 app.command("report")(report_cmd.report)
 app.command("simulate")(simulate_cmd.simulate)
+app.command("view")(view_cmd.view)
 
 
 def _terminate(signum: int, _frame: object) -> None:

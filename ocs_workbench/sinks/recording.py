@@ -1,0 +1,536 @@
+"""The Rerun recording ``<stem>.rrd`` (contract §4).
+
+Only ``recording.py`` and ``recording_layout.py`` (blueprint, styles, plan view) import rerun;
+``recording_data.py`` and ``recording_windows.py`` decide, in numpy, what is sent at which rate.
+Everything goes through an explicit :class:`rerun.RecordingStream` in strict mode, as whole
+columns (``send_columns``, one chunk per call), on two timelines: ``time`` (duration, integer ns
+since run start) and ``chainage`` (sequence, integer mm).
+
+===============================  ==========================================================================
+entity                           content
+===============================  ==========================================================================
+``strip/head``                   frame (spring-base) line and fitted strip underside (line strips), measured
+                                 underside at the lasers (points), contact force (arrow ending at the
+                                 contact point); ``shape_hz`` frames/s, full rate around alarms
+``strip/contact``                the contact point on the strip
+``series/force/contact``         wide-band min, wide-band max, 0–20 Hz mean per cell, N (MinMax aggregation)
+``series/force/detail``          wide-band force at full rate around alarms, N
+``series/accel/max``             largest strip acceleration, max per cell, m/s² (MinMax aggregation)
+``series/accel/detail``          the same at full rate around alarms, m/s²
+``series/stagger/position``      contact position across the strip (stagger), m
+``series/height/wire``           contact-wire height above rail, m
+``series/speed/speed``           vehicle speed, km/h (``vehicle_hz``)
+``series/<plot>/limits``         the thresholds of ``[detection]`` as lines
+``series/<plot>/alarms``         alarms as markers on their series, at their peak
+``log/alarms``, ``log/quality``  one text-log row per event at its peak, level from its severity
+``plan/...``                     plan view along chainage: ``track``, ``stagger`` (zig-zag), ``masts``,
+                                 ``alarms`` (static, written at close); ``vehicle`` (``vehicle_hz``)
+===============================  ==========================================================================
+
+The strip view is in the head frame's reference: heights relative to the frame's centre b0,
+multiplied by ``deflection_scale`` and drawn screen-down (2D views have y down); x is true scale.
+The plan view draws ``direction × stagger × plan_scale`` against chainage (m), screen-down being
+the right of increasing chainage. A blueprint laying out the views is written into the file; the
+run's metadata, the config, the recording's settings and the run's provenance are recording
+properties (``run``, ``config``, ``recording``, ``provenance``).
+
+Rerun sorts the rows of each chunk by its alphabetically first timeline, ``chainage``. On a run
+with decreasing chainage every chunk is therefore stored reverse-sorted in ``time`` (rows and
+their time stamps stay paired); the scalar chunks are then kept within the viewer's compaction
+limit for unsorted chunks (1024 rows) so that queries on ``time`` stay cheap.
+
+The file is written to a temporary name beside the target and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+from ..config import Config
+from ..detect.events import ALARM_KINDS, Event
+from ..io.atomic import atomic_path
+from ..io.masts import Masts
+from ..model.response import build_model
+from ..pipeline import AnalysisContext, Block
+from .recording_data import (
+    LEVELS,
+    MARKER_PLOT,
+    SERIES_FIELDS,
+    CellStream,
+    Ragged,
+    RecordingBlock,
+    RecordingHeader,
+    RecordingOptions,
+    envelope_cells,
+    event_text,
+    flatten,
+    marker_value,
+    smooth_cells,
+    strip_frames,
+)
+from .recording_layout import blueprint, plan_view, static_styles
+from .recording_windows import WindowBuffer, candidate_peaks
+
+__all__ = ["APP_ID", "RecordingHeader", "RecordingOptions", "RecordingSink", "RecordingWriter", "write_recording"]
+
+APP_ID = "ocs_workbench"
+#: The viewer compacts chunks that are unsorted on a timeline up to this many rows.
+UNSORTED_CHUNK_ROWS = 1024
+
+
+def _ns(time_s: np.ndarray) -> np.ndarray:
+    """Seconds → integer nanoseconds as timedelta64[ns] (float seconds would put stamps 1 ns off)."""
+    return np.rint(np.asarray(time_s, float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+def _mm(chainage_m: np.ndarray) -> np.ndarray:
+    """Metres → integer millimetres."""
+    return np.rint(np.asarray(chainage_m, float) * 1e3).astype(np.int64)
+
+
+def _indexes(time_s: np.ndarray, chainage_m: np.ndarray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn("time", duration=_ns(time_s)), rr.TimeColumn("chainage", sequence=_mm(chainage_m))]
+
+
+@contextlib.contextmanager
+def _strict() -> Iterator[None]:
+    """Rerun strict mode for the enclosed calls: a misuse raises instead of warning and dropping data."""
+    before = rr.strict_mode()
+    rr.set_strict_mode(True)
+    try:
+        yield
+    finally:
+        rr.set_strict_mode(before)
+
+
+class RecordingWriter:
+    """Writes one recording block by block (a streaming analysis can feed it as it goes).
+
+    Use :meth:`open`, then :meth:`add_block` for consecutive row blocks, then :meth:`add_events`
+    with the run's ranked events (this also sends the full-rate windows around the alarms, from the
+    rows kept while the blocks passed), optionally :meth:`add_provenance`, then :meth:`close`. As a
+    context manager it closes on success and aborts on an exception (no file is left under the
+    final name). The plan view's stagger line and alarms are static and written at :meth:`close`.
+    """
+
+    def __init__(
+        self, path: Path, cfg: Config, header: RecordingHeader, opts: RecordingOptions, model: Any = None
+    ) -> None:
+        self.path = Path(path)
+        self.cfg = cfg
+        self.header = header
+        self.opts = opts
+        self.model = build_model(cfg) if model is None else model
+        self.stats = {"rows": 0, "series_cells": 0, "strip_frames": 0, "full_rate_rows": 0, "events": 0, "bytes": 0}
+        #: Rows per scalar chunk: within the viewer's limit for unsorted chunks on a decreasing run.
+        self._scalar_chunk = (
+            opts.scalar_chunk_rows if header.direction >= 0 else min(opts.scalar_chunk_rows, UNSORTED_CHUNK_ROWS)
+        )
+        self._envelopes = CellStream(opts.series_step_m, opts.series_max_dt_s, self._emit_envelopes)
+        self._smooth = CellStream(opts.smooth_step_m, opts.series_max_dt_s, self._emit_smooth)
+        self._budgets = opts.full_rate_budgets(header.n_rows, header.fs_hz)
+        self._series_rows = WindowBuffer(opts.alarm_window_s, 2 * self._budgets[0])
+        self._shape_rows = WindowBuffer(opts.shape_window_s, 2 * self._budgets[1])
+        self._windows_sent = False
+        self._last_tick: float | None = None
+        self._last_vehicle_tick: float | None = None
+        self._plan: list[tuple[np.ndarray, np.ndarray]] = []
+        self._alarms: list[Event] = []
+        self._rec: rr.RecordingStream | None = None
+        self._closed = False
+        self._atomic = atomic_path(self.path)
+        self._tmp = self._atomic.__enter__()
+
+    # ------------------------------------------------------------------ life cycle
+
+    @classmethod
+    def open(
+        cls,
+        path: str | Path,
+        cfg: Config,
+        header: RecordingHeader,
+        *,
+        masts: Masts | None = None,
+        options: RecordingOptions | None = None,
+        model: Any = None,
+    ) -> RecordingWriter:
+        """Start a recording at ``path`` (written to a temporary name until :meth:`close`).
+
+        Sends the blueprint, the recording properties, the static styles and the masts. ``model``
+        is the strip model (built from ``cfg`` when not given).
+        """
+        self = cls(Path(path), cfg, header, options or RecordingOptions(), model)
+        try:
+            with _strict():
+                self._rec = rr.RecordingStream(APP_ID, send_properties=True)
+                self._start(masts)
+        except BaseException:
+            self.abort()
+            raise
+        return self
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def close(self) -> Path:
+        """Flush the open series cell and the plan view, finish the file and rename it into place."""
+        if self._rec is None:
+            raise RuntimeError("recording is not open")
+        try:
+            with _strict():
+                self._envelopes.push(None, final=True)
+                self._smooth.push(None, final=True)
+                self._send_plan()
+                self._rec.flush()
+                self._rec.disconnect()
+            self._rec = None
+        except BaseException:
+            self.abort()
+            raise
+        self.stats["bytes"] = self._tmp.stat().st_size
+        self._closed = True
+        self._atomic.__exit__(None, None, None)
+        return self.path
+
+    def abort(self) -> None:
+        """Stop writing and remove the temporary file; the final name is left untouched.
+
+        Does nothing after a successful :meth:`close`.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if self._rec is not None:
+            with contextlib.suppress(Exception):
+                self._rec.disconnect()
+            self._rec = None
+        with contextlib.suppress(BaseException):
+            self._atomic.__exit__(RuntimeError, RuntimeError("recording aborted"), None)
+
+    # ------------------------------------------------------------------ start
+
+    def _start(self, masts: Masts | None) -> None:
+        rec = self._rec
+        assert rec is not None
+        rec.save(self._tmp, default_blueprint=blueprint(self.header, self.cfg, self.opts))
+        h, o = self.header, self.opts
+        rec.send_recording_name(h.name)
+        started = h.metadata.get("ocsw.started_at")
+        with contextlib.suppress(ValueError, TypeError):
+            if started:
+                rec.send_recording_start_time_nanos(int(datetime.fromisoformat(started).timestamp() * 1e9))
+        if h.metadata:
+            rec.send_property("run", rr.AnyValues(**h.metadata))
+        flat: dict[str, Any] = {}
+        flatten("", self.cfg.to_dict(), flat)
+        rec.send_property("config", rr.AnyValues(**flat))
+        settings: dict[str, Any] = {}
+        flatten("", asdict(o), settings)
+        settings["strip_view"] = (
+            f"heights relative to the head frame centre x {o.deflection_scale:g}, screen down; "
+            f"force arrow {o.force_scale_m_per_N * 1000:g} mm per N"
+        )
+        settings["plan_view"] = f"x: chainage (m); y: direction x stagger x {o.plan_scale:g}, screen down"
+        rec.send_property("recording", rr.AnyValues(**settings))
+        for path, archetype in static_styles(self.cfg, masts, o):
+            self._log_static(path, archetype)
+
+    def _log_static(self, path: str, archetype: Any) -> None:
+        assert self._rec is not None
+        self._rec.log(path, archetype, static=True, strict=True)
+
+    # ------------------------------------------------------------------ blocks
+
+    def _send(self, entity: str, t: np.ndarray, c: np.ndarray, columns: Callable[[int, int], Any], chunk: int) -> None:
+        """``send_columns`` in chunks of at most ``chunk`` rows (one chunk per call)."""
+        assert self._rec is not None
+        for s in range(0, len(t), chunk):
+            e = min(len(t), s + chunk)
+            self._rec.send_columns(entity, indexes=_indexes(t[s:e], c[s:e]), columns=columns(s, e), strict=True)
+
+    def add_block(self, block: RecordingBlock) -> None:
+        """Send one block of consecutive rows (blocks in time order, no gaps or overlaps)."""
+        if self._rec is None:
+            raise RuntimeError("recording is closed")
+        if block.n == 0:
+            return
+        with _strict():
+            self.stats["rows"] += block.n
+            self._send_strip(block)
+            peaks = candidate_peaks(block, self.cfg)
+            self._series_rows.push(block, peaks)
+            self._shape_rows.push(block, peaks)
+            rows = {name: getattr(block, name) for name in SERIES_FIELDS}
+            self._envelopes.push(rows)
+            self._smooth.push(rows)
+            self._send_limits(block.time_s[[0, -1]], block.chainage_m[[0, -1]])
+
+    def _send_strip(self, block: RecordingBlock, rows: np.ndarray | None = None) -> None:
+        """Strip frames of ``rows`` of ``block``; by default one per 1/``shape_hz`` tick."""
+        o = self.opts
+        if rows is None:
+            tick = np.floor(block.time_s * o.shape_hz)
+            prev = np.concatenate([[np.nan if self._last_tick is None else self._last_tick], tick[:-1]])
+            self._last_tick = float(tick[-1])
+            rows = np.flatnonzero(tick != prev)
+        if len(rows) == 0:
+            return
+        fr = strip_frames(block, rows, self.model, self.cfg, self.header.laser_x_m, o)
+        self.stats["strip_frames"] += len(rows)
+
+        def head(s: int, e: int) -> list[rr.ComponentColumn]:
+            points, _ = fr.points.rows(s, e)
+            lengths, n_strips = fr.strip_lengths.rows(s, e)
+            lasers, n_lasers = fr.lasers.rows(s, e)
+            origins, n_arrows = fr.arrow_origins.rows(s, e)
+            vectors, _ = fr.arrow_vectors.rows(s, e)
+            return [
+                rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), _strips(points, lengths), lengths=n_strips),
+                rr.ComponentColumn(rr.Points2D.descriptor_positions(), _positions(lasers), lengths=n_lasers),
+                rr.ComponentColumn(rr.Arrows2D.descriptor_origins(), _positions(origins), lengths=n_arrows),
+                rr.ComponentColumn(rr.Arrows2D.descriptor_vectors(), _vectors(vectors), lengths=n_arrows),
+            ]
+
+        t, c = block.time_s[rows], block.chainage_m[rows]
+        self._send("strip/head", t, c, head, o.strip_chunk_rows)
+        self._send("strip/contact", t, c, lambda s, e: _points(fr.contact, s, e), o.strip_chunk_rows)
+
+    def _emit_envelopes(self, rows: dict[str, np.ndarray], starts: np.ndarray) -> None:
+        cells = envelope_cells(rows, starts)
+        t, c, chunk = rows["time_s"][starts], rows["chainage_m"][starts], self._scalar_chunk
+        self.stats["series_cells"] += len(starts)
+        self._send("series/force/contact", t, c, _scalars(cells["force_N"]), chunk)
+        self._send("series/accel/max", t, c, _scalars(cells["accel_m_s2"]), chunk)
+
+    def _emit_smooth(self, rows: dict[str, np.ndarray], starts: np.ndarray) -> None:
+        cells = smooth_cells(rows, starts)
+        t, c, chunk = rows["time_s"][starts], rows["chainage_m"][starts], self._scalar_chunk
+        self._send("series/stagger/position", t, c, _scalars(cells["stagger_m"]), chunk)
+        self._send("series/height/wire", t, c, _scalars(cells["height_m"]), chunk)
+        self._plan.append((c, cells["stagger_m"]))
+        # Speed and the plan view's vehicle at vehicle_hz: the first cell of each tick.
+        tick = np.floor(t * self.opts.vehicle_hz)
+        prev = np.concatenate([[np.nan if self._last_vehicle_tick is None else self._last_vehicle_tick], tick[:-1]])
+        self._last_vehicle_tick = float(tick[-1])
+        sel = np.flatnonzero(tick != prev)
+        if len(sel):
+            lateral = np.nan_to_num(cells["stagger_m"][sel]) * self.header.direction * self.opts.plan_scale
+            xy = np.column_stack([c[sel], lateral]).astype(np.float32)
+            self._send("series/speed/speed", t[sel], c[sel], _scalars(cells["speed_kmh"][sel]), chunk)
+            self._send("plan/vehicle", t[sel], c[sel], lambda s, e: rr.Points2D.columns(positions=xy[s:e]), chunk)
+
+    def _send_limits(self, t: np.ndarray, c: np.ndarray) -> None:
+        det = self.cfg.detection
+        limits = {
+            "series/force/limits": [det.force_high_N, det.contact_loss_force_N],
+            "series/accel/limits": [det.hard_spot_accel_m_s2],
+            "series/stagger/limits": [-det.stagger_max_m, det.stagger_max_m],
+            "series/height/limits": [det.height_min_m, det.height_max_m],
+        }
+        for path, values in limits.items():
+            v = np.tile(np.asarray(values, float), (len(t), 1))
+            self._send(path, t, c, lambda s, e, v=v: rr.Scalars.columns(scalars=v[s:e]), len(t))
+
+    # ------------------------------------------------------------------ events and plan
+
+    def add_events(self, events: Sequence[Event]) -> None:
+        """Text-log rows for every event (``log/alarms``, ``log/quality``), series markers for the
+        alarms and, the first time, the full-rate windows around the alarms.
+
+        ``events`` in rank order (most severe first): the windows are chosen in that order within
+        the full-rate budgets.
+        """
+        if self._rec is None:
+            raise RuntimeError("recording is closed")
+        if not self._windows_sent:
+            self._windows_sent = True
+            with _strict():
+                self._send_windows(events)
+        events = sorted((ev for ev in events if math.isfinite(ev.time_peak_s)), key=lambda ev: ev.time_peak_s)
+        if not events:
+            return
+        with _strict():
+            self.stats["events"] += len(events)
+            for entity, group in (
+                ("log/alarms", [ev for ev in events if ev.kind in ALARM_KINDS]),
+                ("log/quality", [ev for ev in events if ev.kind not in ALARM_KINDS]),
+            ):
+                if group:
+                    t = np.array([ev.time_peak_s for ev in group])
+                    c = np.array([ev.chainage_peak_m for ev in group])
+                    text = [event_text(ev) for ev in group]
+                    level = [LEVELS.get(ev.severity, "INFO") for ev in group]
+
+                    def logs(s: int, e: int, x: list[str] = text, lv: list[str] = level) -> Any:
+                        return rr.TextLog.columns(text=x[s:e], level=lv[s:e])
+
+                    self._send(entity, t, c, logs, self._scalar_chunk)
+            alarms = [ev for ev in events if ev.kind in MARKER_PLOT]
+            self._alarms.extend(alarms)
+            for plot in sorted(set(MARKER_PLOT.values())):
+                group = [ev for ev in alarms if MARKER_PLOT[ev.kind] == plot]
+                if not group:
+                    continue
+                t = np.array([ev.time_peak_s for ev in group])
+                c = np.array([ev.chainage_peak_m for ev in group])
+                v = np.array([marker_value(ev, self.cfg) for ev in group])
+                self._send(f"series/{plot}/alarms", t, c, lambda s, e, v=v: rr.Scalars.columns(scalars=v[s:e]),
+                           self._scalar_chunk)  # fmt: skip
+
+    def _send_windows(self, events: Sequence[Event]) -> None:
+        """Full rate around the alarms: the wide-band force and acceleration as ``series/*/detail``
+        (a NaN row closes each window so that windows are not joined), the strip as extra frames."""
+        o = self.opts
+        dt = 1.0 / self.header.fs_hz if self.header.fs_hz > 0 else 1e-3
+        rows = self._series_rows.select(events, o.alarm_window_s, self._budgets[0])
+        self._series_rows = WindowBuffer(o.alarm_window_s, 0)
+        if rows is not None:
+            self.stats["full_rate_rows"] += rows.n
+            t, c = rows.time_s, rows.chainage_m
+            ends = np.append(np.flatnonzero(np.diff(t) > 1.5 * dt), rows.n - 1)
+            src = np.insert(np.arange(rows.n), ends + 1, ends)  # each window's last row again, as a break
+            brk = np.zeros(len(src), bool)
+            brk[ends + 1 + np.arange(len(ends))] = True
+            tt = t[src] + np.where(brk, dt / 2, 0.0)
+            for entity, values in (
+                ("series/force/detail", rows.contact_force_N),
+                ("series/accel/detail", rows.accel_max_m_s2),
+            ):
+                v = np.where(rows.valid & np.isfinite(values), values, np.nan)[src]
+                v[brk] = np.nan
+                self._send(entity, tt, c[src], _scalars(v), self._scalar_chunk)
+        frames = self._shape_rows.select(events, o.shape_window_s, self._budgets[1])
+        self._shape_rows = WindowBuffer(o.shape_window_s, 0)
+        if frames is not None:
+            self._send_strip(frames, np.arange(frames.n))
+
+    def add_provenance(self, header: dict[str, Any]) -> None:
+        """Recording property ``provenance``: the summary's run header (input, sha256, config path,
+        software versions...)."""
+        if self._rec is None:
+            raise RuntimeError("recording is closed")
+        keep = ("input", "input_sha256", "rows", "fs_hz", "duration_s", "config_path", "software", "masts")
+        flat: dict[str, Any] = {}
+        flatten("", {k: header[k] for k in keep if k in header}, flat)
+        if flat:
+            with _strict():
+                self._rec.send_property("provenance", rr.AnyValues(**flat))
+
+    def _send_plan(self) -> None:
+        """The static plan view (stagger line, track, alarms) from what the blocks and events gave."""
+        c = np.concatenate([p[0] for p in self._plan]) if self._plan else np.zeros(0)
+        y = np.concatenate([p[1] for p in self._plan]) if self._plan else np.zeros(0)
+        for path, archetype in plan_view(c, y, self._alarms, self.header.direction, self.opts):
+            self._log_static(path, archetype)
+
+
+def _strips(points: np.ndarray, lengths: np.ndarray) -> rr.components.LineStrip2DBatch:
+    """Line strips as one Arrow array built from flat points (N, 2) and points per strip (vectorized)."""
+    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    values = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(points, np.float32).ravel()), type=dtype.value_type
+    )
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths, dtype=np.int64)]).astype(np.int32))
+    return rr.components.LineStrip2DBatch(pa.ListArray.from_arrays(offsets, values, type=dtype))
+
+
+def _points(ragged: Ragged, start: int, stop: int) -> list[rr.ComponentColumn]:
+    """A Points2D positions column of rows ``start:stop`` (rows may be empty)."""
+    values, counts = ragged.rows(start, stop)
+    return [rr.ComponentColumn(rr.Points2D.descriptor_positions(), _positions(values), lengths=counts)]
+
+
+def _positions(xy: np.ndarray) -> rr.components.Position2DBatch:
+    """Points (N, 2) as a position batch (float32)."""
+    return rr.components.Position2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
+
+
+def _vectors(xy: np.ndarray) -> rr.components.Vector2DBatch:
+    """Vectors (N, 2) as a vector batch (float32)."""
+    return rr.components.Vector2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
+
+
+def _scalars(values: np.ndarray) -> Callable[[int, int], Any]:
+    """Columns of rows ``start:stop`` of scalars (n,) or (n, k)."""
+    return lambda s, e: rr.Scalars.columns(scalars=values[s:e])
+
+
+class RecordingSink:
+    """The recording as a block sink of a streamed analysis (:class:`~ocs_workbench.pipeline.BlockSink`).
+
+    Opens the writer on the first block (its run gives the header), sends every block, and at
+    :meth:`close` the ranked events (with their full-rate windows) and the provenance.
+    """
+
+    def __init__(self, path: str | Path, options: RecordingOptions | None = None) -> None:
+        self.path = Path(path)
+        self.options = options or RecordingOptions()
+        self.writer: RecordingWriter | None = None
+
+    def add_block(self, block: Any, context: Any) -> None:
+        """One :class:`~ocs_workbench.pipeline.Block` with its :class:`~ocs_workbench.pipeline.AnalysisContext`."""
+        if self.writer is None:
+            whole = block.run.n_samples == context.n_rows
+            header = RecordingHeader.from_run(block.run, context.n_rows, context.fs_hz, whole=whole)
+            self.writer = RecordingWriter.open(
+                self.path, context.config, header, masts=context.masts, options=self.options, model=context.model
+            )
+        self.writer.add_block(RecordingBlock.from_parts(block.run, block.estimate))
+
+    def close(self, result: Any) -> None:
+        """Events, provenance, plan view; the file is renamed into place."""
+        if self.writer is None:
+            raise RuntimeError(f"{self.path}: no block was recorded")
+        self.writer.add_events(result.events)
+        self.writer.add_provenance(result.summary.get("header", {}))
+        self.writer.close()
+
+    def abort(self) -> None:
+        """Remove the temporary file (nothing after a successful close)."""
+        if self.writer is not None:
+            self.writer.abort()
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """What was written (see :attr:`RecordingWriter.stats`)."""
+        return dict(self.writer.stats) if self.writer is not None else {}
+
+
+def write_recording(result: Any, path: str | Path, *, options: RecordingOptions | None = None) -> dict[str, int]:
+    """Write the recording of an analysed run held in memory (``analyze(..., keep_rows=True)``).
+
+    Returns
+    -------
+    dict
+        Counts of what was written: ``rows``, ``series_cells``, ``strip_frames``, ``full_rate_rows``,
+        ``events``, ``bytes``.
+    """
+    if result.run is None or result.estimate is None:
+        raise ValueError("write_recording needs a result with its rows (analyze(..., keep_rows=True))")
+    run, cfg = result.run, result.config
+    context = AnalysisContext(cfg, build_model(cfg), run.n_samples, run.fs_hz, run.path, result.masts)
+    moving = result.moving if result.moving is not None else np.ones(run.n_samples, bool)
+    sink = RecordingSink(path, options)
+    try:
+        sink.add_block(Block(0, run, result.estimate, moving), context)
+        sink.close(result)
+    except BaseException:
+        sink.abort()
+        raise
+    return sink.stats

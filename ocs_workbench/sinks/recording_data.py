@@ -1,0 +1,480 @@
+"""What the recording shows of an analysed run, and at which rate (pure numpy; rerun is not imported here).
+
+The results Parquet keeps every row; the recording does not need to. :mod:`.recording` sends what
+this module selects and reduces, block by block as a streamed analysis delivers them:
+
+- **envelopes** (wide-band force min and max, 0–20 Hz force mean, acceleration max) over cells of
+  ``series_step_m`` of chainage;
+- **band-limited series** (stagger, wire height: 0–20 Hz) as means over cells of ``smooth_step_m``;
+  the speed and the plan view's vehicle at ``vehicle_hz``;
+- every cell also closes after ``series_max_dt_s``, so standstill and slow running still advance;
+- **the strip** (fitted shape, frame line, lasers, contact point, force arrow) at ``shape_hz``
+  frames per second;
+- **full rate around alarms**: the wide-band force and the acceleration within ``alarm_window_s``
+  of each alarm's peak, the strip within ``shape_window_s``. Alarms are only final when the run is
+  complete, so while the blocks pass, the rows around every *candidate* peak (a row past a
+  ``[detection]`` threshold, the extreme of its run) are kept in a :class:`WindowBuffer`; when the
+  events arrive, the windows of the ranked alarms are sent from it, capped at
+  ``series_full_fraction`` / ``shape_full_fraction`` of the run's rows (but at least
+  ``full_rate_min_s`` of run), most severe first. This bounds the recording's size (and the
+  buffer's memory) whatever the number of alarms.
+
+Every estimated quantity is masked to NaN on rows whose estimate is not valid.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Config
+from ..detect.events import Event
+from ..estimate.estimator import fitted_shape
+
+__all__ = [
+    "LEVELS",
+    "MARKER_PLOT",
+    "SERIES_FIELDS",
+    "CellStream",
+    "Ragged",
+    "RecordingBlock",
+    "RecordingHeader",
+    "RecordingOptions",
+    "StripFrames",
+    "cell_starts",
+    "envelope_cells",
+    "event_text",
+    "flatten",
+    "marker_value",
+    "smooth_cells",
+    "split_finite",
+    "strip_frames",
+]
+
+
+@dataclass(frozen=True)
+class RecordingOptions:
+    """Rates, windows and display scales of the recording.
+
+    Attributes
+    ----------
+    shape_hz : float
+        Strip frames per second outside alarm windows, Hz.
+    series_step_m : float
+        Chainage step of the envelope cells (force, acceleration), m.
+    smooth_step_m : float
+        Chainage step of the band-limited series (stagger, wire height) and of the plan view, m.
+    series_max_dt_s : float
+        A cell also closes after this long, s (standstill, slow running).
+    alarm_window_s : float
+        Wide-band force and acceleration at full rate within this of each alarm's peak time, s.
+    shape_window_s : float
+        Strip at full rate within this of each alarm's peak time, s.
+    series_full_fraction, shape_full_fraction : float
+        At most this fraction of the run's rows is sent at full rate in the series / the strip...
+    full_rate_min_s : float
+        ...but always at least this many seconds of run (short runs keep all their windows), s.
+    deflection_scale : float
+        Vertical exaggeration of the strip view: heights relative to the head frame's centre are
+        multiplied by this (x is true scale, m).
+    force_scale_m_per_N : float
+        Length of the force arrow in the strip view, display metres per newton.
+    plan_scale : float
+        Lateral exaggeration of the plan view (stagger × this; chainage is true scale, m).
+    vehicle_hz : float
+        Rate of the speed series and of the plan view's vehicle marker, Hz.
+    strip_chunk_rows : int
+        Rows per chunk of the strip entities (``rrd verify`` time grows with the square of the rows
+        per line-strip chunk).
+    scalar_chunk_rows : int
+        Rows per chunk of the scalar series.
+    """
+
+    shape_hz: float = 100.0
+    series_step_m: float = 0.5
+    smooth_step_m: float = 1.0
+    series_max_dt_s: float = 0.1
+    alarm_window_s: float = 0.5
+    shape_window_s: float = 0.1
+    series_full_fraction: float = 0.01
+    shape_full_fraction: float = 0.005
+    full_rate_min_s: float = 10.0
+    deflection_scale: float = 10.0
+    force_scale_m_per_N: float = 0.0005
+    plan_scale: float = 100.0
+    vehicle_hz: float = 10.0
+    strip_chunk_rows: int = 128
+    scalar_chunk_rows: int = 16_384
+
+    def full_rate_budgets(self, n_rows: int, fs_hz: float) -> tuple[int, int]:
+        """Full-rate row budgets (series, strip) for a run of ``n_rows`` rows at ``fs_hz``."""
+        floor = self.full_rate_min_s * (fs_hz if np.isfinite(fs_hz) else 0.0)
+        return int(max(self.series_full_fraction * n_rows, floor)), int(max(self.shape_full_fraction * n_rows, floor))
+
+
+#: Per-row fields of :class:`RecordingBlock`, in the order of its constructor.
+_BLOCK_FIELDS = (
+    "time_s", "chainage_m", "speed_kmh", "contact_force_N", "contact_force_stats_N", "contact_position_m",
+    "wire_height_m", "accel_max_m_s2", "valid", "force_raw_N", "position_raw_m", "frame_line_m",
+    "laser_height_m", "dynamic_modal",
+)  # fmt: skip
+_RUN_FIELDS = ("time_s", "chainage_m", "speed_kmh")
+
+
+@dataclass(frozen=True, eq=False)
+class RecordingBlock:
+    """Contiguous rows of an analysed run (or rows picked from it, in time order): what the
+    recording needs of them, SI units.
+
+    Attributes
+    ----------
+    time_s, chainage_m, speed_kmh : ndarray, shape (n,)
+        s since run start, m, km/h.
+    contact_force_N, contact_force_stats_N : ndarray, shape (n,)
+        Contact force in its wide band and in the statistics band, N.
+    contact_position_m, wire_height_m, accel_max_m_s2 : ndarray, shape (n,)
+        Stagger (m), contact-wire height above rail (m), largest strip acceleration (m/s²).
+    valid : ndarray of bool, shape (n,)
+    force_raw_N, position_raw_m : ndarray, shape (n,)
+        Full-rate point-load fit, N and m (the strip shape is drawn from it).
+    frame_line_m : ndarray, shape (n, 2)
+        Spring-base line b0 (m above rail), b1 (m/m).
+    laser_height_m : ndarray, shape (n, n_lasers)
+        Measured strip-underside heights at the lasers, m above rail (NaN: dropout).
+    dynamic_modal : ndarray, shape (n, k)
+        Inertia and damping correction of the fit (see :func:`~ocs_workbench.estimate.estimator.fitted_shape`).
+    """
+
+    time_s: np.ndarray
+    chainage_m: np.ndarray
+    speed_kmh: np.ndarray
+    contact_force_N: np.ndarray
+    contact_force_stats_N: np.ndarray
+    contact_position_m: np.ndarray
+    wire_height_m: np.ndarray
+    accel_max_m_s2: np.ndarray
+    valid: np.ndarray
+    force_raw_N: np.ndarray
+    position_raw_m: np.ndarray
+    frame_line_m: np.ndarray
+    laser_height_m: np.ndarray
+    dynamic_modal: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.time_s)
+        for f in fields(self):
+            if len(getattr(self, f.name)) != n:
+                raise ValueError(f"RecordingBlock.{f.name}: {len(getattr(self, f.name))} rows, expected {n}")
+
+    @property
+    def n(self) -> int:
+        """Number of rows."""
+        return len(self.time_s)
+
+    @classmethod
+    def from_parts(cls, run: Any, estimate: Any) -> RecordingBlock:
+        """The rows of a :class:`~ocs_workbench.io.reader.Run` (block) and its
+        :class:`~ocs_workbench.estimate.estimator.Estimate` (views, no copies)."""
+        return cls(**{name: getattr(run if name in _RUN_FIELDS else estimate, name) for name in _BLOCK_FIELDS})
+
+    def take(self, index: slice | np.ndarray, *, copy: bool = False) -> RecordingBlock:
+        """Rows ``index`` (a slice or integer / bool array); ``copy`` detaches them from this block."""
+        cols = {name: getattr(self, name)[index] for name in _BLOCK_FIELDS}
+        return RecordingBlock(**({k: np.array(v) for k, v in cols.items()} if copy else cols))
+
+    @classmethod
+    def concat(cls, parts: Sequence[RecordingBlock]) -> RecordingBlock:
+        """Rows of ``parts`` one after the other."""
+        return cls(**{name: np.concatenate([getattr(p, name) for p in parts]) for name in _BLOCK_FIELDS})
+
+
+def cell_starts(time_s: np.ndarray, chainage_m: np.ndarray, step_m: float, max_dt_s: float) -> np.ndarray:
+    """First row of each cell: where the chainage crosses a multiple of ``step_m`` or the time a
+    multiple of ``max_dt_s``.
+
+    The grid is absolute, so this works for increasing and decreasing chainage, for standstill, and
+    across blocks.
+    """
+    n = len(time_s)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    kc = np.floor(chainage_m / step_m)
+    kt = np.floor(time_s / max_dt_s)
+    new = np.empty(n, bool)
+    new[0] = True
+    new[1:] = (kc[1:] != kc[:-1]) | (kt[1:] != kt[:-1])
+    return np.flatnonzero(new)
+
+
+def _mean_cells(x: np.ndarray, ok: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    ok = ok & np.isfinite(x)
+    total = np.add.reduceat(np.where(ok, x, 0.0), starts)
+    count = np.add.reduceat(ok.astype(np.int64), starts)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def envelope_cells(rows: dict[str, np.ndarray], starts: np.ndarray) -> dict[str, np.ndarray]:
+    """Per cell: ``force_N`` (m, 3) = wide-band min, wide-band max, 0–20 Hz mean (N); ``accel_m_s2``
+    (m,) = max of the largest strip acceleration (m/s²). Invalid rows do not count."""
+    valid = rows["valid"]
+    wide = np.where(valid, rows["contact_force_N"], np.nan)
+    force = np.column_stack(
+        [
+            np.fmin.reduceat(wide, starts),
+            np.fmax.reduceat(wide, starts),
+            _mean_cells(rows["contact_force_stats_N"], valid, starts),
+        ]
+    )
+    accel = np.fmax.reduceat(np.where(valid, rows["accel_max_m_s2"], np.nan), starts)
+    return {"force_N": force, "accel_m_s2": accel}
+
+
+def smooth_cells(rows: dict[str, np.ndarray], starts: np.ndarray) -> dict[str, np.ndarray]:
+    """Per cell: means of ``stagger_m``, ``height_m`` (valid rows) and ``speed_kmh`` (all rows)."""
+    valid = rows["valid"]
+    return {
+        "stagger_m": _mean_cells(rows["contact_position_m"], valid, starts),
+        "height_m": _mean_cells(rows["wire_height_m"], valid, starts),
+        "speed_kmh": _mean_cells(rows["speed_kmh"], np.ones_like(valid), starts),
+    }
+
+
+#: Fields of a block the series need (kept between blocks while a cell is open).
+SERIES_FIELDS = (
+    "time_s", "chainage_m", "speed_kmh", "contact_force_N", "contact_force_stats_N", "contact_position_m",
+    "wire_height_m", "accel_max_m_s2", "valid",
+)  # fmt: skip
+
+
+class CellStream:
+    """Cells over consecutive blocks: the last, possibly unfinished cell of a block is held back and
+    continued by the next block.
+
+    Parameters
+    ----------
+    step_m, max_dt_s : float
+        Cell grid (see :func:`cell_starts`).
+    emit : callable(rows, starts)
+        Called with the rows of the closed cells (dict of arrays) and the cells' first rows.
+    """
+
+    def __init__(self, step_m: float, max_dt_s: float, emit: Callable[[dict, np.ndarray], None]) -> None:
+        self.step_m, self.max_dt_s, self.emit = step_m, max_dt_s, emit
+        self.pending: dict[str, np.ndarray] | None = None
+
+    def push(self, rows: dict[str, np.ndarray] | None, *, final: bool = False) -> None:
+        """Add rows (None: none); with ``final`` the held-back cell is closed too."""
+        if self.pending is not None:
+            rows = self.pending if rows is None else {k: np.concatenate([self.pending[k], v]) for k, v in rows.items()}
+        self.pending = None
+        if rows is None or len(rows["time_s"]) == 0:
+            return
+        starts = cell_starts(rows["time_s"], rows["chainage_m"], self.step_m, self.max_dt_s)
+        if not final:
+            cut = int(starts[-1])
+            self.pending = {k: v[cut:] for k, v in rows.items()}
+            rows, starts = {k: v[:cut] for k, v in rows.items()}, starts[:-1]
+        if len(starts):
+            self.emit(rows, starts)
+
+
+class Ragged:
+    """Rows of varying length: ``values`` (N, ...) laid end to end, ``counts`` (k,) per row."""
+
+    def __init__(self, values: np.ndarray, counts: np.ndarray) -> None:
+        self.values = values
+        self.counts = np.asarray(counts, np.int32)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts, dtype=np.int64)])
+
+    def rows(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(values, counts)`` of rows ``start:stop``."""
+        return self.values[self.offsets[start] : self.offsets[stop]], self.counts[start:stop]
+
+
+@dataclass(frozen=True)
+class StripFrames:
+    """The strip view for selected rows, in display coordinates: x is m across the strip, y is screen
+    down (minus the exaggerated height relative to the head frame's centre b0), float32.
+
+    Attributes
+    ----------
+    rows : ndarray of int, shape (k,)
+        Rows of the block.
+    points : Ragged
+        Per row: the frame line's two points, then the fitted shape's points (each where defined).
+    strip_lengths : Ragged
+        Per row: the number of points of each strip in ``points`` (frame first).
+    lasers : Ragged
+        Per row: the measured underside at the lasers that read.
+    contact : Ragged
+        Per row: the contact point on the drawn shape (none without contact).
+    arrow_origins, arrow_vectors : Ragged
+        Per row: the force arrow ending at the contact point (pointing down for a positive force).
+    """
+
+    rows: np.ndarray
+    points: Ragged
+    strip_lengths: Ragged
+    lasers: Ragged
+    contact: Ragged
+    arrow_origins: Ragged
+    arrow_vectors: Ragged
+
+
+def strip_frames(
+    block: RecordingBlock, rows: np.ndarray, model: Any, cfg: Config, laser_x_m: Sequence[float], opts: RecordingOptions
+) -> StripFrames:
+    """Deformed shape, frame line, lasers, contact point and force arrow for ``rows`` of ``block``."""
+    scale = opts.deflection_scale
+    half = cfg.slider.length_m / 2
+    x = np.linspace(-half, half, max(3, cfg.estimation.shape_points))
+    n_pts, k = len(x), len(rows)
+    b0 = block.frame_line_m[rows, 0][:, None]
+    b1 = block.frame_line_m[rows, 1][:, None]
+
+    def xy(xs: np.ndarray, heights: np.ndarray) -> np.ndarray:
+        """Display points (k, m, 2) of heights above rail (k, m) at xs (m,)."""
+        ys = -(heights - b0) * scale
+        return np.stack([np.broadcast_to(xs, ys.shape), ys], axis=-1).astype(np.float32)
+
+    shape = xy(x, fitted_shape(block, model, rows, x))  # NaN where the fit did not solve
+    springs = np.asarray(cfg.slider.spring_positions_m, float)
+    frame = xy(springs, b0 + b1 * springs[None, :])
+    shape_ok = np.all(np.isfinite(shape), axis=(1, 2))
+    frame_ok = np.all(np.isfinite(frame), axis=(1, 2))
+    both = np.concatenate([frame, shape], axis=1)
+    take = np.concatenate([np.repeat(frame_ok[:, None], 2, 1), np.repeat(shape_ok[:, None], n_pts, 1)], axis=1)
+    which = np.column_stack([frame_ok, shape_ok])
+    lengths = np.broadcast_to(np.array([2, n_pts], np.int32), which.shape)
+
+    lasers = xy(np.asarray(laser_x_m, float), block.laser_height_m[rows])
+    laser_ok = np.all(np.isfinite(lasers), axis=2)
+
+    # Contact point: the drawn shape linearly interpolated at the contact position a (uniform grid).
+    a = block.position_raw_m[rows]
+    force = block.contact_force_N[rows]
+    u = np.clip((np.nan_to_num(a) + half) / (2 * half) * (n_pts - 1), 0, n_pts - 1)
+    i0 = np.minimum(np.floor(u).astype(np.int64), n_pts - 2)
+    w = (u - i0).astype(np.float32)
+    r = np.arange(k)
+    yc = shape[r, i0, 1] * (1 - w) + shape[r, i0 + 1, 1] * w
+    contact = np.column_stack([a, yc]).astype(np.float32)
+    ok = shape_ok & np.isfinite(a) & np.isfinite(force) & block.valid[rows]
+    vectors = np.column_stack([np.zeros(k), np.nan_to_num(force) * opts.force_scale_m_per_N]).astype(np.float32)
+    n_ok = ok.astype(np.int32)
+    return StripFrames(
+        rows=rows,
+        points=Ragged(both[take], take.sum(axis=1)),
+        strip_lengths=Ragged(lengths[which], which.sum(axis=1)),
+        lasers=Ragged(lasers[laser_ok], laser_ok.sum(axis=1)),
+        contact=Ragged(contact[ok], n_ok),
+        arrow_origins=Ragged((contact - vectors)[ok], n_ok),
+        arrow_vectors=Ragged(vectors[ok], n_ok),
+    )
+
+
+#: Text-log level of each event severity.
+LEVELS = {"critical": "CRITICAL", "alarm": "ERROR", "warning": "WARN", "info": "INFO"}
+#: The series plot each alarm kind is marked on.
+MARKER_PLOT = {
+    "force_high": "force", "contact_loss": "force", "hard_spot": "accel", "stagger_high": "stagger",
+    "height_low": "height", "height_high": "height",
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RecordingHeader:
+    """What the recording must know of a run before its first block.
+
+    Attributes
+    ----------
+    name : str
+        Recording name shown in the viewer (run id, else the input's stem).
+    chainage_start_m : float
+        Chainage of the first row, m.
+    direction : int
+        +1 when chainage increases over the run, -1 when it decreases.
+    laser_x_m : tuple of float
+        Strip-laser positions across the strip, m.
+    n_rows : int
+        Rows of the whole run (sets the full-rate budgets).
+    fs_hz : float
+        Sampling rate, Hz.
+    metadata : dict
+        The run's ``ocsw.*`` metadata (recording property ``run``).
+    chainage_end_m : float, optional
+        Chainage of the last row, m, when known (sets the plan view's initial bounds).
+    """
+
+    name: str
+    chainage_start_m: float
+    direction: int
+    laser_x_m: tuple[float, ...]
+    n_rows: int
+    fs_hz: float
+    metadata: dict[str, str] = field(default_factory=dict)
+    chainage_end_m: float | None = None
+
+    @classmethod
+    def from_run(cls, run: Any, n_rows: int, fs_hz: float, *, whole: bool = False) -> RecordingHeader:
+        """The header from a :class:`~ocs_workbench.io.reader.Run` (its first block, or the whole
+        run with ``whole``: then the last chainage is known too)."""
+        return cls(
+            name=str(run.metadata.get("run_id") or Path(run.path or "run").stem),
+            chainage_start_m=float(run.chainage_m[0]),
+            chainage_end_m=float(run.chainage_m[-1]) if whole else None,
+            direction=int(run.direction),
+            laser_x_m=tuple(float(x) for x in run.laser_x_m),
+            n_rows=int(n_rows),
+            fs_hz=float(fs_hz),
+            metadata={f"ocsw.{k}": str(v) for k, v in run.metadata.items()},
+        )
+
+
+def flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    """Flatten plain data to ``a.b.c`` keys; lists of numbers stay lists, other lists become JSON."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
+    elif isinstance(value, list | tuple):
+        if value and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            out[prefix] = [float(v) for v in value]
+        else:
+            out[prefix] = json.dumps(value, default=str)
+    elif isinstance(value, bool | int | float | str):
+        out[prefix] = value
+    else:
+        out[prefix] = "" if value is None else str(value)
+
+
+def split_finite(x: np.ndarray, y: np.ndarray, max_points: int = 50_000) -> list[np.ndarray]:
+    """Polylines of the finite stretches of (x, y), each at most ``max_points`` long."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
+    out = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        for s in range(a, b, max_points):
+            e = min(b, s + max_points + 1)
+            if e - s >= 2:
+                out.append(np.column_stack([x[s:e], y[s:e]]).astype(np.float32))
+    return out
+
+
+def event_text(ev: Event) -> str:
+    where = f"km {ev.chainage_peak_m / 1000:.4f}" + (f", span {ev.span}" if ev.span else "")
+    text = (
+        f"{ev.kind} ({ev.severity}): peak {ev.peak_value:.4g} {ev.unit}, threshold {ev.threshold:g} {ev.unit}; {where}"
+    )
+    return text + (f"; {ev.detail}" if ev.detail else "")
+
+
+def marker_value(ev: Event, cfg: Config) -> float:
+    """Height of an alarm's marker on its series: its peak, or the loss threshold for contact loss."""
+    if ev.kind == "contact_loss":
+        return float(cfg.detection.contact_loss_force_N)
+    return float(ev.peak_value)

@@ -1,0 +1,271 @@
+"""The Rerun recording (contract §4), checked with rerun's own tools: ``rerun rrd verify`` and a
+read-back through :class:`rerun.chunk.RrdReader`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+import typer
+from typer.testing import CliRunner
+
+from ocs_workbench.cli.view_cmd import view, viewer_command
+from ocs_workbench.config import load_config
+from ocs_workbench.detect.events import ALARM_KINDS
+from ocs_workbench.errors import EXIT_INPUT, InputDataError, OutputError
+from ocs_workbench.pipeline import analyze
+from ocs_workbench.simulate import simulate_run
+from ocs_workbench.sinks import recording as recording_module
+from ocs_workbench.sinks.outputs import analyze_to_outputs, write_outputs
+from ocs_workbench.sinks.recording import RecordingOptions, write_recording
+from ocs_workbench.sinks.recording_data import RecordingBlock
+from ocs_workbench.sinks.recording_windows import candidate_peaks
+
+RERUN = str(Path(sys.executable).parent / "rerun")
+HARD_SPOT = (150.0, 600.0, 0.006)
+
+
+def verify(path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+
+
+def analysed(tmp: Path, cfg, *, direction: int = 1, length_m: float = 300.0, seed: int = 7):
+    sim = simulate_run(cfg, length_m=length_m, seed=seed, hard_spots=[HARD_SPOT], direction=direction)
+    sim.write(tmp / "run.parquet")
+    return analyze(tmp / "run.parquet", cfg, masts=tmp / "run.masts.csv")
+
+
+def read_back(path: Path) -> dict[str, list[tuple[rr.chunk.Chunk, pa.RecordBatch]]]:
+    """``(chunk, record batch)`` of every chunk in the file, by entity path."""
+    out: dict[str, list[tuple[rr.chunk.Chunk, pa.RecordBatch]]] = defaultdict(list)
+    for chunk in rr.chunk.RrdReader(path).stream():
+        out[chunk.entity_path].append((chunk, chunk.to_record_batch()))
+    return out
+
+
+def column(batches, name: str, *, static: bool = False) -> list:
+    """Values of a component over the (non-static, or static) chunks of an entity."""
+    return [v for chunk, rb in batches if chunk.is_static == static for v in rb.column(name).to_pylist()]
+
+
+def times_ns(batches) -> np.ndarray:
+    return np.concatenate([rb.column("time").cast(pa.int64()).to_numpy() for c, rb in batches if not c.is_static])
+
+
+def chainages_mm(batches) -> np.ndarray:
+    return np.concatenate([rb.column("chainage").to_numpy() for c, rb in batches if not c.is_static])
+
+
+@pytest.fixture(scope="module")
+def forward(tmp_path_factory):
+    """A real 300 m analysis with a hard spot, and its recording."""
+    cfg = load_config(Path(__file__).resolve().parent.parent / "configs" / "default.toml")
+    tmp = tmp_path_factory.mktemp("rec")
+    result = analysed(tmp, cfg)
+    path = tmp / "run.rrd"
+    stats = write_recording(result, path)
+    return result, path, stats, read_back(path)
+
+
+def test_recording_passes_rerun_verify(forward):
+    _, path, stats, _ = forward
+    proc = verify(path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert stats["bytes"] == path.stat().st_size > 0
+
+
+def test_entities_and_both_timelines(forward):
+    _, _, _, chunks = forward
+    expected = {
+        "/strip/head", "/strip/contact", "/series/force/contact", "/series/force/limits", "/series/force/alarms",
+        "/series/accel/max", "/series/accel/limits", "/series/stagger/position", "/series/stagger/limits",
+        "/series/height/wire", "/series/height/limits", "/series/speed/speed", "/log/alarms", "/log/quality",
+        "/plan/stagger", "/plan/track", "/plan/masts", "/plan/alarms", "/plan/vehicle",
+        "/__properties/run", "/__properties/config", "/__properties/provenance",
+    }  # fmt: skip
+    assert expected <= set(chunks)
+    for entity, batches in chunks.items():
+        for chunk, rb in batches:
+            if chunk.is_static:
+                continue
+            assert set(chunk.timeline_names) == {"time", "chainage"}, entity
+            assert rb.schema.field("time").type == pa.duration("ns"), entity
+            assert rb.schema.field("chainage").type == pa.int64(), entity
+
+
+def test_strip_rows_are_exact_run_samples(forward):
+    """Every strip frame sits on a run sample: integer ns of time_s and integer mm of chainage."""
+    result, _, stats, chunks = forward
+    run = result.run
+    t, c = times_ns(chunks["/strip/head"]), chainages_mm(chunks["/strip/head"])
+    rows = np.searchsorted(np.rint(run.time_s * 1e9).astype(np.int64), t)
+    np.testing.assert_array_equal(np.rint(run.time_s[rows] * 1e9).astype(np.int64), t)
+    np.testing.assert_array_equal(np.rint(run.chainage_m[rows] * 1e3).astype(np.int64), c)
+    assert len(t) == stats["strip_frames"]
+
+
+def test_row_counts_follow_the_design(forward):
+    result, _, stats, chunks = forward
+    run, est, o = result.run, result.estimate, RecordingOptions()
+    assert stats["rows"] == run.n_samples
+    t_ns = np.rint(run.time_s * 1e9).astype(np.int64)
+    # strip: one frame per 1/shape_hz tick, plus full rate within shape_window_s of the top alarm
+    tick = np.floor(run.time_s * o.shape_hz)
+    base = np.count_nonzero(np.concatenate([[True], tick[1:] != tick[:-1]]))
+    strip_t = times_ns(chunks["/strip/head"])
+    assert len(strip_t) == stats["strip_frames"] > base
+    top = next(ev for ev in result.events if ev.kind in ALARM_KINDS)
+    near = np.abs(run.time_s - top.time_peak_s) <= o.shape_window_s
+    assert set(t_ns[near]) <= set(strip_t)
+    assert all(chunk.num_rows <= o.strip_chunk_rows for chunk, _ in chunks["/strip/head"])
+    # envelopes: one row per cell, far fewer than rows; the peak survives
+    env = sum(chunk.num_rows for chunk, _ in chunks["/series/force/contact"] if not chunk.is_static)
+    assert env == stats["series_cells"] < run.n_samples / 20
+    forces = np.array(column(chunks["/series/force/contact"], "Scalars:scalars"), dtype=float)
+    assert forces.shape == (env, 3)
+    wide = np.where(est.valid, est.contact_force_N, np.nan)
+    assert np.nanmax(forces[:, 1]) == pytest.approx(np.nanmax(wide))
+    assert np.nanmin(forces[:, 0]) == pytest.approx(np.nanmin(wide))
+    # full rate around the alarms: every sample within alarm_window_s of the top alarm, exact values
+    detail_t = times_ns(chunks["/series/force/detail"])
+    detail_v = np.array(column(chunks["/series/force/detail"], "Scalars:scalars"), dtype=float)[:, 0]
+    near = np.abs(run.time_s - top.time_peak_s) <= o.alarm_window_s
+    pos = np.searchsorted(detail_t, t_ns[near])
+    np.testing.assert_array_equal(detail_t[pos], t_ns[near])
+    np.testing.assert_allclose(detail_v[pos], wide[near], equal_nan=True)
+    assert stats["full_rate_rows"] <= max(o.series_full_fraction * run.n_samples, o.full_rate_min_s * run.fs_hz)
+
+
+def test_alarm_entries_text_log_and_markers(forward):
+    result, _, _, chunks = forward
+    alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
+    quality = [ev for ev in result.events if ev.kind not in ALARM_KINDS]
+    assert any(ev.kind in ("hard_spot", "force_high") for ev in alarms)
+    text = column(chunks["/log/alarms"], "TextLog:text")
+    levels = column(chunks["/log/alarms"], "TextLog:level")
+    assert len(text) == len(alarms)
+    assert sorted(t[0].split(" ")[0] for t in text) == sorted(ev.kind for ev in alarms)
+    level_of = {"critical": "CRITICAL", "alarm": "ERROR", "warning": "WARN"}
+    assert sorted(lv[0] for lv in levels) == sorted(level_of[ev.severity] for ev in alarms)
+    np.testing.assert_array_equal(
+        np.sort(times_ns(chunks["/log/alarms"])), np.sort(np.rint([ev.time_peak_s * 1e9 for ev in alarms]))
+    )
+    assert len(column(chunks["/log/quality"], "TextLog:text")) == len(quality)
+    # markers sit under the plotted origin of their series
+    markers = sum(len(rb) for plot in ("force", "accel", "stagger", "height")
+                  for chunk, rb in chunks.get(f"/series/{plot}/alarms", []) if not chunk.is_static)  # fmt: skip
+    assert markers == len(alarms)
+
+
+def test_every_alarm_peak_is_a_candidate(forward):
+    """The rows kept while streaming are centred on the rows the detector names as peaks."""
+    result, _, _, _ = forward
+    peaks = {t for t, _ in candidate_peaks(RecordingBlock.from_parts(result.run, result.estimate), result.config)}
+    alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
+    assert alarms and all(ev.time_peak_s in peaks for ev in alarms)
+
+
+def test_blueprint_and_properties_in_file(forward):
+    result, path, _, chunks = forward
+    assert rr.chunk.RrdReader(path).blueprints(), "no blueprint in the .rrd"
+    run_id = column(chunks["/__properties/run"], "ocsw.run_id", static=True)
+    assert run_id == [[result.run.metadata["run_id"]]]
+    length = column(chunks["/__properties/config"], "slider.length_m", static=True)
+    assert length == [[result.config.slider.length_m]]
+    assert column(chunks["/__properties/provenance"], "input_sha256", static=True) == [[result.run.sha256]]
+
+
+def test_decreasing_chainage(tmp_path, default_config):
+    result = analysed(tmp_path, default_config, direction=-1, length_m=200.0, seed=11)
+    assert result.run.direction == -1
+    path = tmp_path / "down.rrd"
+    stats = write_recording(result, path)
+    proc = verify(path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    chunks = read_back(path)
+    # rows keep their (time, chainage) pairs whatever order rerun stores them in
+    t, c = times_ns(chunks["/strip/head"]), chainages_mm(chunks["/strip/head"])
+    order = np.argsort(t)
+    assert np.all(np.diff(c[order]) <= 0)
+    rows = np.searchsorted(np.rint(result.run.time_s * 1e9).astype(np.int64), t)
+    np.testing.assert_array_equal(np.rint(result.run.chainage_m[rows] * 1e3).astype(np.int64), c)
+    assert len(t) == stats["strip_frames"]
+    assert all(chunk.num_rows <= 1024 for chunk, _ in chunks["/series/force/contact"])
+    assert len(column(chunks["/log/alarms"], "TextLog:text")) == sum(ev.kind in ALARM_KINDS for ev in result.events)
+
+
+def test_truncated_recording_fails_verify(forward, tmp_path):
+    _, path, _, _ = forward
+    data = path.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: len(data) // 2])
+    assert verify(cut).returncode != 0
+
+
+def test_streamed_analysis_gives_the_same_recording(forward, tmp_path):
+    """Through the streaming pipeline (many blocks, cells carried across them) the series and the
+    full-rate windows are those of the one-block recording."""
+    result, _, _, chunks = forward
+    streamed, paths = analyze_to_outputs(
+        result.summary["header"]["input"], result.config, tmp_path, "streamed", masts=result.masts, block_rows=8192
+    )
+    assert streamed.run is None  # rows were not kept: the recording was written block by block
+    assert verify(paths["recording"]).returncode == 0
+    small = read_back(paths["recording"])
+    for entity in ("/series/force/contact", "/series/stagger/position", "/series/force/detail", "/log/alarms"):
+        np.testing.assert_array_equal(times_ns(small[entity]), times_ns(chunks[entity]))
+    a = np.array(column(small["/series/force/contact"], "Scalars:scalars"), dtype=float)
+    b = np.array(column(chunks["/series/force/contact"], "Scalars:scalars"), dtype=float)
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6, equal_nan=True)
+    np.testing.assert_array_equal(np.sort(times_ns(small["/strip/head"])), np.sort(times_ns(chunks["/strip/head"])))
+
+
+def test_failed_write_leaves_no_file(forward, tmp_path, monkeypatch):
+    result, _, _, _ = forward
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(recording_module, "strip_frames", broken)
+    strict_before = rr.strict_mode()
+    target = tmp_path / "run.rrd"
+    target.write_bytes(b"previous")
+    with pytest.raises(RuntimeError, match="boom"):
+        write_recording(result, target)
+    assert target.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+    assert rr.strict_mode() == strict_before
+
+
+def test_unwritable_directory_is_an_output_error(forward, tmp_path):
+    result, _, _, _ = forward
+    with pytest.raises(OutputError):
+        write_recording(result, tmp_path / "missing" / "run.rrd")
+
+
+def test_write_outputs_names_the_recording(forward, tmp_path):
+    result, _, _, _ = forward
+    paths = write_outputs(result, tmp_path, "run")
+    assert paths["recording"] == tmp_path / "run.rrd"
+    assert verify(paths["recording"]).returncode == 0
+    assert (tmp_path / "run.summary.json").is_file()
+
+
+def test_view_command(tmp_path, forward):
+    _, path, _, _ = forward
+    app = typer.Typer()
+    app.command()(view)
+    app.command("other")(lambda: None)  # two commands: the app takes a command name
+    res = CliRunner().invoke(app, ["view", str(tmp_path / "missing.rrd")])
+    assert res.exit_code == EXIT_INPUT
+    assert "recording not found" in res.output
+    with pytest.raises(InputDataError):
+        viewer_command(tmp_path / "missing.rrd")
+    cmd = viewer_command(path)
+    assert Path(cmd[0]).name == "rerun" and cmd[1] == str(path)
