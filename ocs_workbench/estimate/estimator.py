@@ -312,26 +312,22 @@ def estimate_run(
     check_identifiable(cfg, model)
     h0 = cfg.sensors.base_height_m
     x_l = np.asarray(cfg.sensors.laser_x_m)
-    bridge = round(est_cfg.max_bridge_s * fs)
-    clean = clean_lasers(
-        laser_range_m,
-        spike_threshold=est_cfg.spike_threshold_mm / 1000,
-        mad_factor=est_cfg.spike_mad_factor,
-        max_bridge_samples=bridge,
-        row_offset=row_offset,
-    )
+    def cleaned(ranges_m: np.ndarray) -> CleanLasers:
+        return clean_lasers(
+            ranges_m,
+            spike_threshold=est_cfg.spike_threshold_mm / 1000,
+            mad_factor=est_cfg.spike_mad_factor,
+            max_bridge_samples=round(est_cfg.max_bridge_s * fs),
+            row_offset=row_offset,
+        )
+
+    clean = cleaned(laser_range_m)
     y = h0 + clean.values  # strip underside height above rail, m, (n, L)
 
     # spring bases: v = b(x_L) − y (down-positive deflection relative to the unloaded strip)
     row_ok = np.ones(n, dtype=bool)
     if mode == "measured":
-        fclean = clean_lasers(
-            frame_range_m,
-            spike_threshold=est_cfg.spike_threshold_mm / 1000,
-            mad_factor=est_cfg.spike_mad_factor,
-            max_bridge_samples=bridge,
-            row_offset=row_offset,
-        )
+        fclean = cleaned(frame_range_m)
         line, frame_ok = _frame_line(cfg, h0 + fclean.values)
         row_ok &= frame_ok
         v = line[:, :1] + line[:, 1:] * x_l[None, :] - y

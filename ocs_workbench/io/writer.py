@@ -11,7 +11,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import OutputError
+from .atomic import atomic_path
 from .run import _REQUIRED, _UNITS, METADATA_PREFIX
 
 __all__ = ["write_run"]
@@ -77,16 +77,8 @@ def write_run(
         file_meta[key.encode()] = str(value).encode()
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=file_meta or None))
     path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp, row_group_size=max(1, int(row_group_rows)), write_page_checksum=True)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write run ({exc.strerror or exc})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
