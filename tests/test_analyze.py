@@ -171,12 +171,22 @@ def test_bad_inputs_through_the_cli(run_files, tmp_path):
     _one_line_error(
         runner.invoke(app, ["analyze", str(text), "-o", str(tmp_path / "o")]), 3, "not a readable Parquet file"
     )
-    # a config that does not match the file's columns
+    empty = tmp_path / "empty.parquet"
+    pq.write_table(pq.read_table(run_files["run"]).slice(0, 0), empty)
+    _one_line_error(runner.invoke(app, ["analyze", str(empty), "-o", str(tmp_path / "o")]), 3, "the run has no rows")
+    zero = tmp_path / "zero.parquet"
+    zero.write_bytes(b"")
+    _one_line_error(runner.invoke(app, ["analyze", str(zero), "-o", str(tmp_path / "o")]), 3, "not a readable Parquet")
+    half = tmp_path / "half.parquet"
+    data = run_files["run"].read_bytes()
+    half.write_bytes(data[: len(data) // 2])
+    _one_line_error(runner.invoke(app, ["analyze", str(half), "-o", str(tmp_path / "o")]), 3, "not a readable Parquet")
+    # a config that does not match the file's columns: the nearest column is suggested
     cfg_text = Path("configs/default.toml").read_text().replace('column = "laser_3_mm"', 'column = "laser_03_mm"')
     cfg = tmp_path / "other.toml"
     cfg.write_text(cfg_text)
     res = runner.invoke(app, ["analyze", str(run_files["run"]), "-c", str(cfg), "-o", str(tmp_path / "o")])
-    _one_line_error(res, 3, "laser_03_mm")
+    _one_line_error(res, 3, "missing laser column 'laser_03_mm'; did you mean 'laser_3_mm'?")
     assert not (tmp_path / "o" / "line7.summary.json").exists()
     bad_cfg = tmp_path / "bad.toml"
     bad_cfg.write_text(cfg_text.replace("[slider]", "[slidr]"))
