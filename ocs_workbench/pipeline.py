@@ -47,7 +47,7 @@ from .io.reader import STANDSTILL_KMH, Run, derived_speed_kmh, iter_run_blocks, 
 from .model.response import build_model, response_matrices
 
 #: Rows per block when streaming (a multiple of the spike detector's noise chunk).
-DEFAULT_BLOCK_ROWS = 1 << 18
+DEFAULT_BLOCK_ROWS = 1 << 17
 #: Runs up to this many rows are analysed in one block.
 ONE_BLOCK_ROWS = 1 << 20
 #: Overlap on each side, in seconds of the lowest band's filter memory (rounded up to 8192 rows).

@@ -110,7 +110,7 @@ class _open:
         except OSError as exc:
             raise InputDataError(f"{where}: cannot open ({exc.strerror or exc})") from None
         try:
-            self.pf = pq.ParquetFile(self.fh, page_checksum_verification=True)
+            self.pf = pq.ParquetFile(self.fh, page_checksum_verification=True, pre_buffer=False)
         except (pa.ArrowException, OSError, ValueError) as exc:
             self.fh.close()
             raise InputDataError(f"{where}: not a readable Parquet file ({_short(exc)})") from None
