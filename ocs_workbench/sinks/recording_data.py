@@ -78,7 +78,10 @@ class RecordingOptions:
     series_full_fraction, shape_full_fraction : float
         At most this fraction of the run's rows is sent at full rate in the series / the strip...
     full_rate_min_s : float
-        ...but always at least this many seconds of run (short runs keep all their windows), s.
+        ...but always at least this many seconds of run (short runs keep all their windows), s...
+    full_rate_max_s : float
+        ...and never more than this many seconds (keeps memory bounded on long runs: the windows
+        wait in memory until the events are final; the most severe alarms keep theirs), s.
     deflection_scale : float
         Vertical exaggeration of the strip view: heights relative to the head frame's centre are
         multiplied by this (x is true scale, m).
@@ -104,6 +107,7 @@ class RecordingOptions:
     series_full_fraction: float = 0.01
     shape_full_fraction: float = 0.005
     full_rate_min_s: float = 10.0
+    full_rate_max_s: float = 40.0
     deflection_scale: float = 10.0
     force_scale_m_per_N: float = 0.0005
     plan_scale: float = 100.0
@@ -113,8 +117,13 @@ class RecordingOptions:
 
     def full_rate_budgets(self, n_rows: int, fs_hz: float) -> tuple[int, int]:
         """Full-rate row budgets (series, strip) for a run of ``n_rows`` rows at ``fs_hz``."""
-        floor = self.full_rate_min_s * (fs_hz if np.isfinite(fs_hz) else 0.0)
-        return int(max(self.series_full_fraction * n_rows, floor)), int(max(self.shape_full_fraction * n_rows, floor))
+        fs = fs_hz if np.isfinite(fs_hz) else 0.0
+        floor, cap = self.full_rate_min_s * fs, max(self.full_rate_max_s * fs, self.full_rate_min_s * fs)
+
+        def budget(fraction: float) -> int:  # capped, so memory does not grow with the run's length
+            return int(min(max(fraction * n_rows, floor), cap))
+
+        return budget(self.series_full_fraction), budget(self.shape_full_fraction)
 
 
 #: Per-row fields of :class:`RecordingBlock`, in the order of its constructor.
