@@ -312,6 +312,7 @@ def estimate_run(
     check_identifiable(cfg, model)
     h0 = cfg.sensors.base_height_m
     x_l = np.asarray(cfg.sensors.laser_x_m)
+
     def cleaned(ranges_m: np.ndarray) -> CleanLasers:
         return clean_lasers(
             ranges_m,
