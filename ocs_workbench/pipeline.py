@@ -260,7 +260,10 @@ def analyze(
             est = est_ext.slice(sl)
             if core.speed_derived:
                 core = dataclasses.replace(core, speed_kmh=derived_speed_kmh(ext.time_s, ext.chainage_m)[sl])
-            moving = core.speed_kmh >= STANDSTILL_KMH
+            # a lab rig (fixed frame) never moves: its rows count for the statistics
+            moving = (
+                core.speed_kmh >= STANDSTILL_KMH if cfg.sensors.frame_mode != "fixed" else np.ones(core.n_samples, bool)
+            )
             block = Block(core.row_offset, core, est, moving)
             _accumulate(block, cfg, header, span_ch, sections, spans, whole)
             raw += detect_alarms_block(

@@ -229,3 +229,22 @@ def test_console_script_runs(tmp_path):
         assert command in out.stdout
     bad = subprocess.run([ocsw, "analyze", str(tmp_path / "none.parquet")], capture_output=True, text=True, check=False)
     assert bad.returncode == 3 and bad.stderr.count("\n") == 1
+
+
+def test_lab_run_through_the_cli(tmp_path):
+    """``ocsw simulate --holds`` makes a lab-rig run; ``analyze`` recovers the held weights."""
+    holds = tmp_path / "holds.csv"
+    holds.write_text("start_s,end_s,force_N,x_m\n1.0,3.0,110,-0.25\n4.0,6.0,150,0.2\n")
+    run = tmp_path / "lab.parquet"
+    runner = CliRunner()
+    res = runner.invoke(app, ["simulate", str(run), "-c", "configs/paper-section5.toml", "--holds", str(holds),
+                              "--noise-um", "1", "--no-dirt"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["analyze", str(run), "-c", "configs/paper-section5.toml", "-o", str(tmp_path / "o"),
+                              "--no-recording"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "o" / "lab.summary.json").read_text())
+    assert summary["force"]["max_N"] == pytest.approx(150.0, rel=0.005)
+    assert summary["force"]["min_N"] == pytest.approx(0.0, abs=1.0)  # the tare window and the ends: no load
+    bad = runner.invoke(app, ["simulate", str(tmp_path / "x.parquet"), "--holds", str(holds)])
+    assert bad.exit_code == 2 and "needs frame = 'fixed'" in bad.stderr

@@ -33,6 +33,12 @@ def simulate(
     contact_losses: str = typer.Option(None, "--contact-losses", help='Contact-loss chainages ("" = none).'),
     direction: int = typer.Option(1, "--direction", help="1: increasing chainage, -1: decreasing."),
     no_dirt: bool = typer.Option(False, "--no-dirt", help="No laser dropouts or spikes."),
+    holds: Path = typer.Option(
+        None,
+        "--holds",
+        help="Lab run instead of a track run: a CSV of static holds (start_s,end_s,force_N,x_m); "
+        "needs a config with frame = 'fixed' and a tare_window_s.",
+    ),
 ) -> None:
     """Write a synthetic track run (contract §1) with <stem>.truth.parquet, .masts.csv and .events.json."""
     with cli_errors():
@@ -54,6 +60,12 @@ def simulate(
                     sys.stderr.write("\n")
                 sys.stderr.flush()
 
+        if holds is not None:
+            paths = _lab(out, cfg, holds, fs_hz=fs_hz, seed=seed, noise_um=noise_um, dirt=not no_dirt,
+                         progress=progress)  # fmt: skip
+            for kind, path in paths.items():
+                info(f"wrote {kind}: {path}")
+            return
         paths = write_simulation(
             out,
             cfg,
@@ -71,3 +83,18 @@ def simulate(
         )
         for kind, path in paths.items():
             info(f"wrote {kind}: {path}")
+
+
+def _lab(out: Path, cfg, holds_csv: Path, *, fs_hz, seed, noise_um, dirt, progress):
+    """A lab-rig run of the holds in ``holds_csv`` (zero load first, for the tare)."""
+    from ..errors import ConfigError
+    from ..io.calibration_io import read_holds_csv
+    from ..simulate import write_lab_simulation
+
+    if cfg.sensors.frame_mode != "fixed" or cfg.sensors.tare_window_s is None:
+        raise ConfigError(f"{cfg.source}: --holds simulates a lab rig: it needs frame = 'fixed' and a tare_window_s")
+    h = read_holds_csv(holds_csv)
+    rows = [(float(f), float(x), float(a), float(b)) for f, x, a, b in zip(h.force_N, h.x_m, h.start_s, h.end_s,
+                                                                          strict=True)]  # fmt: skip
+    return write_lab_simulation(out, cfg, rows, fs_hz=fs_hz, seed=seed, noise_um=noise_um, dropouts=dirt,
+                                spikes=dirt, progress=progress)  # fmt: skip
