@@ -147,7 +147,8 @@ def _basis_coordinates(values: np.ndarray, psi_l: np.ndarray) -> tuple[np.ndarra
         if len(cols) < k:
             continue
         rows = np.flatnonzero(codes == code)
-        out[rows] = values[np.ix_(rows, cols)] @ np.linalg.pinv(psi_l[cols]).T
+        sub = values if (len(rows) == n and len(cols) == n_l) else values[np.ix_(rows, cols)]
+        out[rows] = sub @ np.linalg.pinv(psi_l[cols]).T
         solved[rows] = True
     return out, solved
 

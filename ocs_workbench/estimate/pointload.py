@@ -178,19 +178,24 @@ def fit_point_load(
     for code in np.unique(codes[counts >= min_lasers]):
         rows = np.flatnonzero(codes == code)
         cols = np.flatnonzero((int(code) >> np.arange(n_l)) & 1)
-        v = v_m[np.ix_(rows, cols)]
+        v = v_m if (len(rows) == n and len(cols) == n_l) else v_m[np.ix_(rows, cols)]
         f, pg = _objective(v, g_grid[:, cols], with_offset)
         k = np.argmin(f, axis=1)
         a = grid[k]
         p = np.maximum(pg[np.arange(len(rows)), k], 0.0)
         a, p = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
-        g = table(a)[:, cols]
-        f1, p1 = _objective(v, g[:, None, :], with_offset)
-        force[rows] = p1[:, 0]
+        g = table(a)
+        if len(cols) != n_l:
+            g = g[:, cols]
+        vc, gc = (v - v.mean(axis=1, keepdims=True), g - g.mean(axis=1, keepdims=True)) if with_offset else (v, g)
+        gv = np.maximum(_dot(gc, vc), 0.0)
+        gg = _dot(gc, gc)
+        p1 = gv / gg
+        force[rows] = p1
         pos[rows] = a
         if with_offset:
-            off[rows] = (v - p1[:, :1] * g).mean(axis=1)
-        res[rows] = np.sqrt(np.maximum(f1[:, 0], 0.0) / len(cols))
+            off[rows] = (v - p1[:, None] * g).mean(axis=1)
+        res[rows] = np.sqrt(np.maximum(_dot(vc, vc) - gv * p1, 0.0) / len(cols))
     counts = np.where(np.isfinite(force), counts, 0)
     return PointLoadFit(force, pos, off, res, counts)
 
