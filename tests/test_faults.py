@@ -20,7 +20,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -167,7 +167,14 @@ def dirt(draw):
     }
 
 
+_NONE = {"bursts": [], "spikes": [], "absurd": [], "gap": None, "stand": None, "reverse": False}
+
+
 @given(d=dirt())
+# failing examples found by this test, kept as regressions:
+@example(d={**_NONE, "bursts": [(5, 0, 1)]})  # a frame-laser dropout was not reported
+@example(d={**_NONE, "gap": (6000, 50)})  # a gap in time_s made a false hard spot (filters assume uniform steps)
+@example(d={**_NONE, "absurd": [(2, 7000)]})  # a 1e12 mm reading
 def test_analyze_dirty_runs_never_crashes_or_false_alarms(tmp_path, clean_run, d):
     tmp_path = Path(tempfile.mkdtemp(dir=tmp_path))  # one folder per example
     _, table = clean_run
