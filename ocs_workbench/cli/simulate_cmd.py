@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import typer
 
 from ..errors import UsageError
-from .common import cli_errors, info
+from .common import cli_errors, info, progress_bar
 
 
 def _chainages(text: str | None, what: str) -> list[float] | None:
@@ -49,16 +48,11 @@ def simulate(
         if direction not in (1, -1):
             raise UsageError(f"--direction: must be 1 or -1, got {direction}")
         cfg = load_config(config if config is not None else default_config_path())
-        show = sys.stderr.isatty()
+        bar = progress_bar()
 
         def progress(done: int, total: int) -> None:
-            if show:
-                width = 30
-                filled = int(width * done / max(total, 1))
-                sys.stderr.write(f"\rsimulating [{'#' * filled}{'.' * (width - filled)}] {100 * done / total:5.1f}%")
-                if done >= total:
-                    sys.stderr.write("\n")
-                sys.stderr.flush()
+            if bar is not None:
+                bar("simulating", done, total)
 
         if holds is not None:
             paths = _lab(out, cfg, holds, fs_hz=fs_hz, seed=seed, noise_um=noise_um, dirt=not no_dirt,

@@ -310,7 +310,7 @@ def estimate_run(
         if cfg.model.kind != "fe":
             raise ConfigError(f"{cfg.source} [model].kind: estimators need the 'fe' model, got '{cfg.model.kind}'")
         model = build_model(cfg)
-    check_identifiable(cfg, model)
+        check_identifiable(cfg, model)  # a caller passing its model (the pipeline) checked it once
     h0 = cfg.sensors.base_height_m
     x_l = np.asarray(cfg.sensors.laser_x_m)
 
