@@ -233,3 +233,40 @@ def test_degenerate_geometry_is_a_config_error_that_says_why():
     check_identifiable(cfg, build_model(cfg))  # three lasers identify (P, a) on a fixed frame
     with pytest.raises(ModelError, match="cannot tell the force from the contact point"):
         check_identifiable(cfg, build_model(cfg), min_independence=0.99)
+
+
+@pytest.mark.parametrize("mode", ["measured", "free"])
+def test_a_nan_stretch_costs_no_rows_outside_it(default_cfg, mode):
+    """A 0.2 s NaN stretch in any input column (both frame lasers, one strip laser, all strip
+    lasers) leaves every output finite outside the stretch and the filters' margin; the wire
+    height there is the clean run's (it was NaN on every row of the run with the frame lasers)."""
+    cfg = _with(default_cfg, "sensors", frame_mode=mode)
+    sim = simulate_run(default_cfg, length_m=120, speed_kmh=160, seed=4, noise_um=10 if mode == "measured" else 1,
+                       dropouts=False, spikes=False)  # fmt: skip
+    t, lasers, frame = _inputs(default_cfg, sim)
+    if mode == "free":
+        frame = frame[:, :0]
+    clean = estimate_run(t, lasers, frame, cfg)
+    n, fs = len(t), sim.fs_hz
+    a, b = n // 2, n // 2 + int(0.2 * fs)
+    margin = int(np.ceil(2 * fs / cfg.estimation.stats_band_hz))
+    outside = np.ones(n, dtype=bool)
+    outside[a - margin : b + margin] = False
+    stretches = [("strip", [j]) for j in range(lasers.shape[1])] + [("strip", list(range(lasers.shape[1])))]
+    if mode == "measured":
+        stretches.append(("frame", list(range(frame.shape[1]))))
+    for where, cols in stretches:
+        las, fr = lasers.copy(), frame.copy()
+        (las if where == "strip" else fr)[a:b, cols] = np.nan
+        est = estimate_run(t, las, fr, cfg)
+        for name in ("contact_force_N", "contact_force_stats_N", "contact_position_m", "wire_height_m",
+                     "accel_max_m_s2"):  # fmt: skip
+            ref = getattr(clean, name)[outside]
+            got = getattr(est, name)[outside]
+            assert np.isfinite(got[np.isfinite(ref)]).all(), (where, cols, name)
+        if where == "frame":  # no spring-base line there: no height either
+            assert np.isnan(est.wire_height_m[a:b]).all()
+        assert est.valid[outside].mean() > 0.999, (where, cols)
+        if len(cols) < lasers.shape[1] or where == "frame":
+            height = np.abs(est.wire_height_m[outside] - clean.wire_height_m[outside])
+            assert np.nanmax(height) < 1e-4, (where, cols, np.nanmax(height))

@@ -354,9 +354,13 @@ def estimate_run(
     g_aa = self_flexibility_table(model)(a_eval)[:, 0]
     v_a = p_wide * g_aa - np.einsum("nk,nk->n", mode_shape_table(model, N_BASIS)(a_eval), q_dyn)
     b_a = line[:, 0] + line[:, 1] * a_eval
-    # the wire height is geometry, like the stagger: reported in the statistics band
-    wire = lowpass(b_a - v_a, fs, stats_band, order) + cfg.sensors.strip_height_m
-    wire = np.where(np.isfinite(a_stats), wire, np.nan)
+    # the wire height is geometry, like the stagger: reported in the statistics band. Rows without
+    # a spring-base line (frame lasers missing) are bridged for the filter, which would otherwise
+    # spread their NaN over the whole block, and reported NaN themselves.
+    wire_raw = b_a - v_a
+    wire_ok = np.isfinite(wire_raw)
+    wire = lowpass(fill_rows(wire_raw, wire_ok), fs, stats_band, order) + cfg.sensors.strip_height_m
+    wire = np.where(np.isfinite(a_stats) & wire_ok, wire, np.nan)
 
     # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape
     missing = ~np.isfinite(y) | clean.bridged | brk[:, None]
