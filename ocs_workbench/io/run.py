@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..rows import GAP_FACTOR
+
 __all__ = [
     "GAP_FACTOR",
     "MAX_LISTED",
@@ -28,8 +30,6 @@ METADATA_PREFIX = "ocsw."
 #: Laser readings outside [0, MAX_RANGE_MM] mm (before the offset) are physically impossible for a
 #: roof laser; they are set to NaN and counted, like dropouts.
 MAX_RANGE_MM = 20_000.0
-#: A step in ``time_s`` longer than this many median steps is a time gap.
-GAP_FACTOR = 1.5
 #: Rows slower than this (km/h) are standstill.
 STANDSTILL_KMH = 0.5
 #: Window (s) of the chainage-rate estimate that derives speed and detects standstill.
