@@ -140,7 +140,7 @@ class ModelConfig:
 class EstimationConfig:
     """Estimator choice, bands and preprocessing."""
 
-    estimator: str = "auto"  # auto | newton_euler | point_load | transfer_matrix
+    estimator: str = "auto"  # auto (= point_load) | point_load | transfer_matrix (fixed frame only)
     force_band_hz: float = 200.0  # wide band of contact_force_N
     inertia_band_hz: float = 300.0  # band of the strip accelerations in the inertia correction
     stats_band_hz: float = 20.0  # band of force statistics and of the contact position
@@ -151,7 +151,7 @@ class EstimationConfig:
     shape_points: int = 21  # points along the strip for the fitted deformed shape
 
     def _validate(self, where: str) -> None:
-        _choice(self, where, "estimator", ("auto", "newton_euler", "point_load", "transfer_matrix"))
+        _choice(self, where, "estimator", ("auto", "point_load", "transfer_matrix"))
         _positive(self, where, "force_band_hz", "inertia_band_hz", "stats_band_hz", "spike_threshold_mm")
         _positive(self, where, "spike_mad_factor")
         if self.max_bridge_s < 0:

@@ -9,6 +9,7 @@ stagger ≤ 5 mm rms, height ≤ 2 mm rms; free frame at 1 µm: force ≤ 1 % (0
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,8 @@ from ocs_workbench.estimate.pointload import GreenTable, fit_point_load, fit_poi
 from ocs_workbench.estimate.preprocess import clean_lasers, dilate
 from ocs_workbench.model.response import build_model
 from ocs_workbench.simulate import simulate_lab_run, simulate_run
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 @pytest.fixture(scope="module")
@@ -270,3 +273,109 @@ def test_a_nan_stretch_costs_no_rows_outside_it(default_cfg, mode):
         if len(cols) < lasers.shape[1] or where == "frame":
             height = np.abs(est.wire_height_m[outside] - clean.wire_height_m[outside])
             assert np.nanmax(height) < 1e-4, (where, cols, np.nanmax(height))
+
+
+# ---------------------------------------------------------------- frame modes and estimators as strategies
+
+
+def test_frame_strategies_give_the_spring_bases(default_cfg, paper_config):
+    """Measured: the line through the two frame lasers (one left: level); fixed: the tare; free:
+    no line, the offset fit with at least 4 lasers."""
+    from ocs_workbench.estimate.frames import FrameInputs, frame_mode
+    from ocs_workbench.estimate.preprocess import LaserCleaner
+
+    n, x_l = 40, np.asarray(default_cfg.sensors.laser_x_m)
+    h0 = default_cfg.sensors.base_height_m
+    xf = np.array([las.x_m for las in default_cfg.sensors.frame_laser])
+    b0, b1 = 0.05 + 1e-4 * np.arange(n), np.full(n, 0.01)
+    frame = (b0[:, None] + b1[:, None] * xf[None, :]) - h0
+    frame[5, 1] = np.nan  # one frame laser left on row 5: level at the other's height
+    frame[6, :] = np.nan  # none on row 6
+    y = h0 + 0.1 + np.zeros((n, len(x_l)))
+    inputs = FrameInputs(np.arange(n) / 5000, y - h0, y, frame, LaserCleaner(1.0, 8.0, 0))
+    measured = frame_mode(default_cfg)
+    bases = measured.spring_bases(inputs)
+    assert measured.name == "measured" and not measured.fit_options.with_offset
+    np.testing.assert_allclose(bases.line_m[:5], np.stack([b0, b1], axis=1)[:5], rtol=1e-12)
+    np.testing.assert_allclose(bases.line_m[5], [b0[5] + b1[5] * xf[0], 0.0], rtol=1e-12)
+    assert bases.row_ok.sum() == n - 1 and not bases.row_ok[6]
+    np.testing.assert_allclose(bases.deflection_m[0], b0[0] + b1[0] * x_l - y[0], rtol=1e-12)
+
+    tare = np.linspace(0.10, 0.12, 5)
+    p_inputs = FrameInputs(np.arange(n) / 5000, y - h0, y, np.zeros((n, 0)), LaserCleaner(1.0, 8.0, 0), tare)
+    fixed = frame_mode(paper_config).spring_bases(p_inputs)
+    np.testing.assert_allclose(fixed.deflection_m, paper_config.sensors.base_height_m + tare - y, rtol=1e-12)
+    free = frame_mode(_with(default_cfg, "sensors", frame_mode="free"))
+    assert free.fit_options.with_offset and free.fit_options.min_lasers == 4
+    np.testing.assert_array_equal(free.spring_bases(inputs).deflection_m, -y)
+
+
+def test_both_estimators_recover_a_static_load_on_the_fixed_rig(paper_config):
+    """The two estimators through one interface: the same noiseless static loads, both exact."""
+    from ocs_workbench.estimate.frames import frame_mode
+    from ocs_workbench.estimate.solvers import build_solver
+
+    model = build_model(paper_config)
+    x = paper_config.sensors.laser_x_m
+    table = GreenTable(model, x)
+    a = np.linspace(-0.35, 0.35, 15)
+    p = np.linspace(40, 300, 15)
+    vs = p[:, None] * model.flexibility(x, a).T
+    frame = frame_mode(paper_config)
+    for name in ("point_load", "transfer_matrix"):
+        solver = build_solver(name, model, table, frame, paper_config.slider.length_m / 2)
+        fit = solver(vs)
+        assert solver.name == name and solver.quasi_static == (name == "transfer_matrix")
+        np.testing.assert_allclose(fit.force_N, p, rtol=1e-9)
+        np.testing.assert_allclose(fit.position_m, a, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def lab_run_file(tmp_path_factory):
+    from ocs_workbench.simulate import write_lab_simulation
+
+    cfg = load_config(CONFIGS / "paper-section5.toml")
+    path = tmp_path_factory.mktemp("lab") / "lab.parquet"
+    write_lab_simulation(path, cfg, [(110.0, -0.25, 1.0, 2.0)], noise_um=1.0, seed=2)
+    return path
+
+
+def test_paper_model_is_refused_for_analysis_but_prints_its_frequencies(lab_run_file, tmp_path):
+    from typer.testing import CliRunner
+
+    from ocs_workbench.cli.main import app
+
+    text = (CONFIGS / "paper-section5.toml").read_text() + '\n[model]\nkind = "paper"\n'
+    cfg = tmp_path / "paper.toml"
+    cfg.write_text(text)
+    res = CliRunner().invoke(app, ["analyze", str(lab_run_file), "-c", str(cfg), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "[model].kind: the estimators need the 'fe' model, got 'paper'" in lines[0]
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+    res = CliRunner().invoke(app, ["model", "--config", str(cfg)])
+    assert res.exit_code == 0 and "strip model: paper" in res.output
+    paper = build_model(load_config(cfg))  # the paper's model: rigid heave, pitch, clamped-clamped bending
+    assert type(paper).__name__ == "PaperModel"
+    for f_hz in paper.frequencies_hz[:4]:
+        assert f"{f_hz:.2f}" in res.output
+    ok = tmp_path / "fe.toml"
+    ok.write_text(text.replace('kind = "paper"', 'kind = "fe"'))
+    res = CliRunner().invoke(
+        app, ["analyze", str(lab_run_file), "-c", str(ok), "-o", str(tmp_path / "o2"), "--no-recording"]
+    )
+    assert res.exit_code == 0, res.output
+
+
+def test_newton_euler_is_not_an_estimator(lab_run_file, tmp_path):
+    from typer.testing import CliRunner
+
+    from ocs_workbench.cli.main import app
+
+    cfg = tmp_path / "ne.toml"
+    cfg.write_text((CONFIGS / "paper-section5.toml").read_text() + '\n[estimation]\nestimator = "newton_euler"\n')
+    res = CliRunner().invoke(app, ["analyze", str(lab_run_file), "-c", str(cfg), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert "[estimation].estimator: must be one of ['auto', 'point_load', 'transfer_matrix'], got 'newton_euler'" in (
+        res.stderr
+    )

@@ -11,7 +11,7 @@ import scipy.ndimage
 from ocs_workbench.config import load_config
 from ocs_workbench.estimate.patterns import pattern_codes, pattern_groups
 from ocs_workbench.estimate.pointload import FIT_CHUNK_ROWS, GreenTable, fit_point_load
-from ocs_workbench.estimate.preprocess import _MEDIAN7, dilate, running_median
+from ocs_workbench.estimate.preprocess import MEDIAN7_NETWORK, dilate, running_median
 from ocs_workbench.model.response import build_model
 from ocs_workbench.model.tables import mode_shape_table, self_flexibility_table
 
@@ -103,7 +103,7 @@ def test_median_network_selects_the_median_of_every_0_1_input():
     # selects it for every input
     for bits in itertools.product([0, 1], repeat=7):
         a = list(bits)
-        for i, j in _MEDIAN7:
+        for i, j in MEDIAN7_NETWORK:
             a[i], a[j] = min(a[i], a[j]), max(a[i], a[j])
         assert a[3] == sorted(bits)[3], bits
 

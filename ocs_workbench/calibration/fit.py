@@ -13,7 +13,7 @@ import scipy.optimize
 from ..config import Config
 from ..errors import ConfigError, InputDataError
 from .holds import HoldMeans, Holds, TareZero, auto_settle_s, settled_means, tare_zero
-from .model import _UM, TOLERANCES, _Problem, _unique_positions, label
+from .model import TOLERANCES, UM, FitProblem, label, unique_positions
 from .result import CalibrationResult
 
 __all__ = ["MIN_POSITIONS", "calibrate", "check_lab_config"]
@@ -90,25 +90,7 @@ def calibrate(
         wrong shape; a tare window without data.
     """
     window = check_lab_config(cfg)
-    if not isinstance(holds, Holds):
-        holds = Holds.from_rows(holds)
-    time_s = np.asarray(time_s, dtype=float)
-    laser_range_m = np.asarray(laser_range_m, dtype=float)
-    n_l = len(cfg.sensors.laser)
-    if time_s.ndim != 1 or laser_range_m.shape != (time_s.shape[0], n_l) or time_s.shape[0] < 2:
-        raise InputDataError(
-            f"calibrate: time_s shape {time_s.shape} and laser_range_m shape {laser_range_m.shape} do not fit "
-            f"{n_l} lasers (need (n,) and (n, {n_l}) with n >= 2)"
-        )
-    holds.validate(cfg.slider.length_m, window)
-    positions, _ = _unique_positions(holds.x_m)
-    if len(positions) < MIN_POSITIONS:
-        raise InputDataError(
-            f"{holds.source}: too few positions: {len(holds)} hold(s) at {len(positions)} distinct position(s) "
-            f"{[round(float(p), 4) for p in positions]} m; at least {MIN_POSITIONS} distinct positions are needed to "
-            "identify EI, both spring stiffnesses and both spring positions (9 across the strip, some outboard of "
-            "the springs near both ends, are recommended)"
-        )
+    time_s, laser_range_m, holds = _checked_inputs(time_s, laser_range_m, holds, cfg, window)
     warnings: list[str] = []
     auto = settle_s is None
     settle = auto_settle_s(cfg.slider, cfg.model.n_elements) if auto else float(settle_s)
@@ -125,67 +107,21 @@ def calibrate(
     _drift_warnings(holds, means, columns, warnings)
     _plane_warning(tare, columns, warnings)
 
-    prob = _Problem(cfg, holds, fit_zero, columns)
-    n_p = len(prob.names)
-    n_obs = int(mask.sum())
-    need = n_p + 2
-    if n_obs < need:
-        raise InputDataError(
-            f"{holds.source}: too few measurements: {n_obs} deflections (holds × valid lasers) for {n_p} unknowns; "
-            f"at least {need} are needed"
-        )
-    finite_se = np.isfinite(se_d) & mask
-    noise_um = float(np.sqrt(np.mean(np.square(se_d[finite_se])))) / _UM if finite_se.any() else 0.0
-    hold_se = means.se_m[finite_se]
-    hold_noise_um = float(np.sqrt(np.mean(np.square(hold_se)))) / _UM if hold_se.size else 0.0
-    tare_var_um2 = np.square(np.nan_to_num(tare.se_m / _UM))
+    prob, n_obs = _problem(cfg, holds, fit_zero, columns, mask)
+    noise_um, hold_noise_um, tare_var_um2 = _noise_levels(se_d, mask, means, tare)
     laser_of_obs = np.nonzero(mask)[1]  # the fit's observations are the mask's (row-major) True cells
-    free = np.ones(n_p, dtype=bool)
-    theta = prob.theta0.copy()
-    frozen_by: dict[int, dict[str, Any]] = {}  # parameter kept nominal -> the combination that forced it
-    for _ in range(n_p):
-        theta, jac, sigma_um = _solve(prob, deflection, mask, free)
-        s_r = max(sigma_um, hold_noise_um, 1e-6)
-        cov, info, dirs = _uncertainty(jac, s_r, laser_of_obs, tare_var_um2, prob.tol[free] / prob.scale[free])
-        to_freeze: list[int] = []
-        weak_now = _weak_combinations(info, dirs, prob, free)
-        for k in np.flatnonzero(info < FREEZE_BELOW):
-            comp = np.zeros(n_p)
-            comp[free] = dirs[k]
-            cand = [int(j) for j in np.argsort(-np.abs(comp)) if free[j] and int(j) not in to_freeze]
-            if cand:
-                to_freeze.append(cand[0])
-                frozen_by[cand[0]] = next(w for w in weak_now if w["information"] == float(info[k]))
-        if not to_freeze or len(to_freeze) >= int(free.sum()):
-            for j in to_freeze:
-                frozen_by.pop(j, None)
-            break
-        for j in to_freeze:
-            free[j] = False
-            theta[j] = prob.theta0[j]
+    theta, free, (cov, info, dirs, sigma_um), frozen_by = _fit_freezing_weak(
+        prob, deflection, mask, hold_noise_um, laser_of_obs, tare_var_um2
+    )
     std_z = np.sqrt(np.clip(np.diag(cov), 0, None))
-    std = np.full(n_p, np.inf)
+    std = np.full(len(prob.names), np.inf)
     std[free] = std_z * prob.scale[free]
     resid = np.full(deflection.shape, np.nan)
-    resid[mask] = (deflection - prob.predict(theta))[mask] / _UM
+    resid[mask] = (deflection - prob.predict(theta))[mask] / UM
     names = prob.names
     identifiable = {n: bool(free[j] and std[j] <= prob.tol[j]) for j, n in enumerate(names)}
     weak = _weak_combinations(info, dirs, prob, free)
-    for j, w in frozen_by.items():
-        warnings.append(
-            f"these holds cannot identify {_combo_text(w['combination'])}: its standard error is "
-            f"{1 / w['information']:.3g} tolerances ({_tol_text(w['combination'])}); {label(names[j])} kept at its "
-            f"nominal value {prob.theta0[j]:.6g}; {w['hint']}"
-        )
-    for w in weak:
-        worst = [n for n in w["combination"] if free[names.index(n)] and not identifiable[n]]
-        if not worst:
-            continue
-        warnings.append(
-            f"{_combo_text(w['combination'])} is determined only to ±{1 / w['information']:.2g} tolerances "
-            f"({_tol_text(w['combination'])}) by these holds, so {', '.join(label(n) for n in worst)} "
-            f"{'is' if len(worst) == 1 else 'are'} not identified to tolerance; {w['hint']}"
-        )
+    _identification_warnings(prob, free, identifiable, frozen_by, weak, warnings)
     return CalibrationResult(
         params={n: float(theta[j]) for j, n in enumerate(names)},
         nominal={n: float(prob.theta0[j]) for j, n in enumerate(names)},
@@ -212,7 +148,109 @@ def calibrate(
     )
 
 
-def _solve(prob: _Problem, deflection: np.ndarray, mask: np.ndarray, free: np.ndarray):
+def _problem(cfg: Config, holds: Holds, fit_zero: bool, columns: tuple[str, ...], mask: np.ndarray):
+    """The fit problem and its number of observations (the valid deflections); too few for the
+    unknowns (+2 for the residual's degrees of freedom) is an :class:`InputDataError`."""
+    prob = FitProblem(cfg, holds, fit_zero, columns)
+    n_p = len(prob.names)
+    n_obs = int(mask.sum())
+    need = n_p + 2
+    if n_obs < need:
+        raise InputDataError(
+            f"{holds.source}: too few measurements: {n_obs} deflections (holds × valid lasers) for {n_p} unknowns; "
+            f"at least {need} are needed"
+        )
+    return prob, n_obs
+
+
+def _noise_levels(se_d: np.ndarray, mask: np.ndarray, means: HoldMeans, tare: TareZero):
+    """RMS standard error of the deflections and of the hold means (µm), and the tare's variance
+    per laser (µm², shape (L,))."""
+    finite_se = np.isfinite(se_d) & mask
+    noise_um = float(np.sqrt(np.mean(np.square(se_d[finite_se])))) / UM if finite_se.any() else 0.0
+    hold_se = means.se_m[finite_se]
+    hold_noise_um = float(np.sqrt(np.mean(np.square(hold_se)))) / UM if hold_se.size else 0.0
+    tare_var_um2 = np.square(np.nan_to_num(tare.se_m / UM))
+    return noise_um, hold_noise_um, tare_var_um2
+
+
+def _checked_inputs(time_s, laser_range_m, holds, cfg: Config, window) -> tuple[np.ndarray, np.ndarray, Holds]:
+    """The arrays as float and the holds validated (:class:`InputDataError` naming what is wrong)."""
+    if not isinstance(holds, Holds):
+        holds = Holds.from_rows(holds)
+    time_s = np.asarray(time_s, dtype=float)
+    laser_range_m = np.asarray(laser_range_m, dtype=float)
+    n_l = len(cfg.sensors.laser)
+    if time_s.ndim != 1 or laser_range_m.shape != (time_s.shape[0], n_l) or time_s.shape[0] < 2:
+        raise InputDataError(
+            f"calibrate: time_s shape {time_s.shape} and laser_range_m shape {laser_range_m.shape} do not fit "
+            f"{n_l} lasers (need (n,) and (n, {n_l}) with n >= 2)"
+        )
+    holds.validate(cfg.slider.length_m, window)
+    positions, _ = unique_positions(holds.x_m)
+    if len(positions) < MIN_POSITIONS:
+        raise InputDataError(
+            f"{holds.source}: too few positions: {len(holds)} hold(s) at {len(positions)} distinct position(s) "
+            f"{[round(float(p), 4) for p in positions]} m; at least {MIN_POSITIONS} distinct positions are needed to "
+            "identify EI, both spring stiffnesses and both spring positions (9 across the strip, some outboard of "
+            "the springs near both ends, are recommended)"
+        )
+    return time_s, laser_range_m, holds
+
+
+def _fit_freezing_weak(prob: FitProblem, deflection, mask, hold_noise_um: float, laser_of_obs, tare_var_um2):
+    """Fit; while a combination of parameters carries less information than ``FREEZE_BELOW``, keep
+    its dominant parameter at the nominal value and fit again. Returns θ, the free parameters,
+    (covariance, information, directions, σ µm) of the last fit and the frozen parameters with the
+    combination that forced each."""
+    n_p = len(prob.names)
+    free = np.ones(n_p, dtype=bool)
+    theta = prob.theta0.copy()
+    frozen_by: dict[int, dict[str, Any]] = {}  # parameter kept nominal -> the combination that forced it
+    for _ in range(n_p):
+        theta, jac, sigma_um = _solve(prob, deflection, mask, free)
+        s_r = max(sigma_um, hold_noise_um, 1e-6)
+        cov, info, dirs = _uncertainty(jac, s_r, laser_of_obs, tare_var_um2, prob.tol[free] / prob.scale[free])
+        to_freeze: list[int] = []
+        weak_now = _weak_combinations(info, dirs, prob, free)
+        for k in np.flatnonzero(info < FREEZE_BELOW):
+            comp = np.zeros(n_p)
+            comp[free] = dirs[k]
+            cand = [int(j) for j in np.argsort(-np.abs(comp)) if free[j] and int(j) not in to_freeze]
+            if cand:
+                to_freeze.append(cand[0])
+                frozen_by[cand[0]] = next(w for w in weak_now if w["information"] == float(info[k]))
+        if not to_freeze or len(to_freeze) >= int(free.sum()):
+            for j in to_freeze:
+                frozen_by.pop(j, None)
+            break
+        for j in to_freeze:
+            free[j] = False
+            theta[j] = prob.theta0[j]
+    return theta, free, (cov, info, dirs, sigma_um), frozen_by
+
+
+def _identification_warnings(prob: FitProblem, free, identifiable, frozen_by, weak, warnings: list[str]) -> None:
+    """Warnings for parameters kept nominal and for weakly determined combinations."""
+    names = prob.names
+    for j, w in frozen_by.items():
+        warnings.append(
+            f"these holds cannot identify {_combo_text(w['combination'])}: its standard error is "
+            f"{1 / w['information']:.3g} tolerances ({_tol_text(w['combination'])}); {label(names[j])} kept at its "
+            f"nominal value {prob.theta0[j]:.6g}; {w['hint']}"
+        )
+    for w in weak:
+        worst = [n for n in w["combination"] if free[names.index(n)] and not identifiable[n]]
+        if not worst:
+            continue
+        warnings.append(
+            f"{_combo_text(w['combination'])} is determined only to ±{1 / w['information']:.2g} tolerances "
+            f"({_tol_text(w['combination'])}) by these holds, so {', '.join(label(n) for n in worst)} "
+            f"{'is' if len(worst) == 1 else 'are'} not identified to tolerance; {w['hint']}"
+        )
+
+
+def _solve(prob: FitProblem, deflection: np.ndarray, mask: np.ndarray, free: np.ndarray):
     """Least squares over the free parameters; returns (θ, Jacobian in scaled units, σ µm)."""
     theta0 = prob.theta0.copy()
     sc = prob.scale[free]
@@ -223,7 +261,7 @@ def _solve(prob: _Problem, deflection: np.ndarray, mask: np.ndarray, free: np.nd
         return th
 
     def fun(z: np.ndarray) -> np.ndarray:
-        return (prob.predict(full(z)) - deflection)[mask] / _UM
+        return (prob.predict(full(z)) - deflection)[mask] / UM
 
     def jac(z: np.ndarray) -> np.ndarray:
         return prob.jacobian(full(z), free, mask)
@@ -273,7 +311,7 @@ def _uncertainty(
     return cov, info, vec.T
 
 
-def _weak_combinations(info: np.ndarray, dirs: np.ndarray, prob: _Problem, free: np.ndarray) -> list[dict[str, Any]]:
+def _weak_combinations(info: np.ndarray, dirs: np.ndarray, prob: FitProblem, free: np.ndarray) -> list[dict[str, Any]]:
     names = [n for j, n in enumerate(prob.names) if free[j]]
     out = []
     for k, s in enumerate(info):
@@ -300,7 +338,7 @@ def _tol_text(names: Iterable[str]) -> str:
         if kind == "rel":
             parts.append(f"{label(n)} {100 * value:g} %")
         elif n.startswith("zero_"):
-            parts.append(f"{label(n)} {value / _UM:g} µm")
+            parts.append(f"{label(n)} {value / UM:g} µm")
         else:
             parts.append(f"{label(n)} {value * 1e3:g} mm")
     return "tolerance " + ", ".join(parts)
@@ -331,7 +369,7 @@ def _drift_warnings(holds: Holds, means: HoldMeans, columns: Sequence[str], warn
         if bad.size:
             i = int(bad[np.argmax(np.abs(d[bad]))])
             warnings.append(
-                f"{holds.where(h)}: still moving in its settled part ({columns[i]} drifts {d[i] / _UM:+.2f} µm between "
+                f"{holds.where(h)}: still moving in its settled part ({columns[i]} drifts {d[i] / UM:+.2f} µm between "
                 f"its halves, {len(bad)} laser(s)): the load had not settled (creep or ringing); lengthen the hold "
                 "or raise --settle-s"
             )
@@ -342,7 +380,7 @@ def _plane_warning(tare: TareZero, columns: Sequence[str], warnings: list[str]) 
     res = tare.plane_residual_m
     big = np.flatnonzero(np.abs(res) > np.maximum(10e-6, 5 * tare.se_m))
     if big.size:
-        parts = ", ".join(f"{columns[i]} {res[i] / _UM:+.1f} µm" for i in big)
+        parts = ", ".join(f"{columns[i]} {res[i] / UM:+.1f} µm" for i in big)
         warnings.append(
             f"at zero load the lasers are not on one plane ({parts} from the line through all); on a moving frame "
             "this reads as bending: subtract these from the lasers' offset_mm (in mm) if they are mounting offsets"

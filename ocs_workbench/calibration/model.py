@@ -13,7 +13,18 @@ from ..config import Config
 from ..model.fe import StripModel, build_strip_model
 from .holds import Holds
 
-__all__ = ["LABELS", "PARAMETERS", "TOLERANCES", "label", "pinned_flexibility", "rigid_flexibility"]
+__all__ = [
+    "LABELS",
+    "PARAMETERS",
+    "TOLERANCES",
+    "UM",
+    "FitProblem",
+    "is_relative",
+    "label",
+    "pinned_flexibility",
+    "rigid_flexibility",
+    "unique_positions",
+]
 
 #: The strip parameters a static calibration fits, in order (SI units).
 PARAMETERS = (
@@ -49,7 +60,7 @@ _FD_STEP_POS_M = 1e-4
 _SCALE_REL = 0.1
 _SCALE_POS_M = 0.01
 _SCALE_ZERO_M = 1e-6
-_UM = 1e-6
+UM = 1e-6  # m per µm
 
 
 def label(name: str) -> str:
@@ -61,7 +72,7 @@ def label(name: str) -> str:
     return name
 
 
-def _relative(name: str) -> bool:
+def is_relative(name: str) -> bool:
     """Whether a parameter's change is meaningful as a ratio (stiffnesses) or not (positions, zeros)."""
     return TOLERANCES.get(name, ("abs", 0.0))[0] == "rel"
 
@@ -69,7 +80,7 @@ def _relative(name: str) -> bool:
 # --------------------------------------------------------------------------- model
 
 
-class _Problem:
+class FitProblem:
     """θ → modelled deflections, with the scaling and bounds of the fit."""
 
     def __init__(
@@ -177,7 +188,7 @@ class _Problem:
             else:  # zero shifts enter linearly
                 d = np.zeros((len(self.force), self.n_l))
                 d[:, j - 5] = 1.0
-            cols.append(d[mask] * self.scale[j] / _UM)
+            cols.append(d[mask] * self.scale[j] / UM)
         return np.stack(cols, axis=1)
 
 
@@ -212,7 +223,7 @@ def pinned_flexibility(model: StripModel, x_obs_m: np.ndarray, x_load_m: np.ndar
     return n_o @ x
 
 
-def _unique_positions(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def unique_positions(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct load positions (closer than ``POSITION_TOL_M`` merged to their mean) and the index
     of each hold's position."""
     order = np.argsort(x, kind="stable")

@@ -12,7 +12,7 @@ import numpy as np
 from ..config import Config, SliderConfig
 from ..errors import ConfigError
 from .holds import HoldMeans, Holds, TareZero
-from .model import _UM, _relative, label
+from .model import UM, is_relative, label
 
 __all__ = ["CalibrationResult"]
 
@@ -154,7 +154,7 @@ class CalibrationResult:
                     "fitted": self.params[n],
                     "std_error": self.std_errors[n],
                     "change": self.params[n] - self.nominal[n],
-                    "change_rel": (self.params[n] / self.nominal[n] - 1) if _relative(n) else None,
+                    "change_rel": (self.params[n] / self.nominal[n] - 1) if is_relative(n) else None,
                     "identifiable": self.identifiable[n],
                     "was_fitted": self.fitted[n],
                 }
@@ -173,8 +173,8 @@ class CalibrationResult:
                     "column": c,
                     "x_m": x,
                     "tare_mm": float(self.tare.range_m[i] * 1e3),
-                    "tare_se_um": float(self.tare.se_m[i] / _UM),
-                    "plane_residual_um": float(self.tare.plane_residual_m[i] / _UM),
+                    "tare_se_um": float(self.tare.se_m[i] / UM),
+                    "plane_residual_um": float(self.tare.plane_residual_m[i] / UM),
                     "residual_rms_um": float(self.rms_per_laser_um[i]),
                 }
                 for i, (c, x) in enumerate(zip(self.laser_columns, self.laser_x_m, strict=True))

@@ -1,27 +1,20 @@
-"""Contact force, contact point, wire height and strip acceleration for a run, per frame mode.
+"""Contact force, contact point, wire height and strip acceleration for a run: the composition.
 
-Method (see ``notes/physics.md``): the strip's deflection relative to its spring bases, with the
+Method (see ``docs/method.md``): the strip's deflection relative to its spring bases, with the
 d'Alembert inertia load and the modal damping force moved to the load side, equals the static
 response to the contact force,
 
     v(x_L) + N_L K⁻¹ M Ψ c̈_abs + N_L K⁻¹ C Ψ ċ_rel = P · G(x_L, a)
 
 where Ψ are the first ``n_basis`` modes, c_abs / c_rel the strip's absolute / relative motion in
-them (least squares on the valid lasers), and G the FE Green's function. (P, a) follow from the
-point-load fit (:mod:`.pointload`). The frame modes differ only in where the spring bases are:
-
-- ``measured``: the frame lasers give the spring-base line b(x) (one laser: no roll);
-- ``fixed``: the tare window gives each laser's zero-load reading;
-- ``free``: unknown; a heave offset is fitted with (P, a) and the damping term uses the frame
-  height of a first pass.
-
-``transfer_matrix`` (fixed frame only) is the paper's P = Σᵢⱼ Mᵢⱼ Yⱼ with M = D⁻¹, quasi-static.
+them (least squares on the valid lasers), and G the FE Green's function. The frame mode (where
+the spring bases are) is a strategy of :mod:`.frames`; the estimator that turns the deflection
+into (P, a) one of :mod:`.solvers`; the band-limited outputs come from :mod:`.outputs`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,15 +24,15 @@ from ..config import Config
 from ..errors import ConfigError, ModelError
 from ..model.fe import StripModel
 from ..model.response import build_model
-from ..model.tables import mode_shape_table, self_flexibility_table
-from .filters import band_limited_acceleration, first_difference, lowpass, second_difference
+from .filters import first_difference, lowpass, second_difference
+from .frames import FrameInputs, frame_mode, tare_ranges
 from .modal import basis_coordinates, fill_missing_lasers, fill_rows, shape_basis
-from .patterns import pattern_groups
-from .pointload import GreenTable, fit_point_load
-from .preprocess import CleanLasers, clean_lasers, dilate
+from .outputs import MIN_CONTACT_N, band_limited, strip_acceleration_max, valid_rows, wire_height
+from .pointload import GreenTable, PointLoadFit
+from .preprocess import CleanLasers, LaserCleaner
+from .solvers import build_solver, estimator_name
 
 N_BASIS = 3  # heave, pitch, first bending: the modes whose inertia matters below ~200 Hz
-MIN_CONTACT_N = 5.0  # below this (20 Hz band) the contact point is undefined
 
 
 @dataclass(frozen=True)
@@ -56,9 +49,6 @@ class Estimate:
         Contact point across the strip (stagger), statistics band; NaN without contact.
     wire_height_m : ndarray, shape (n,)
         Contact-wire height above rail at the contact point, statistics band (0–20 Hz).
-    accel_m_s2 : ndarray, shape (n, n_lasers)
-        Band-limited vertical strip acceleration per laser (up positive); NaN where that laser was
-        not measured (with the filter's margin).
     accel_max_m_s2 : ndarray, shape (n,)
         Largest |acceleration| over the valid lasers.
     valid : ndarray of bool, shape (n,)
@@ -68,6 +58,8 @@ class Estimate:
     n_lasers_used : ndarray of int, shape (n,)
     frame_line_m : ndarray, shape (n, 2)
         Spring-base line height b(x) = b0 + b1·x (m, m/m) above rail.
+    laser_height_m : ndarray, shape (n, n_lasers)
+        Cleaned strip underside height above rail at each laser, m; NaN where missing.
     spike_mask, dropout_mask : ndarray of bool, shape (n, n_lasers)
         Samples removed as spikes / missing in the input.
     frame_spike_mask : ndarray of bool, shape (n, n_frame)
@@ -83,7 +75,6 @@ class Estimate:
     contact_force_stats_N: np.ndarray
     contact_position_m: np.ndarray
     wire_height_m: np.ndarray
-    accel_m_s2: np.ndarray
     accel_max_m_s2: np.ndarray
     valid: np.ndarray
     force_raw_N: np.ndarray
@@ -106,16 +97,6 @@ class Estimate:
             kw[f.name] = v[sl] if isinstance(v, np.ndarray) else v
         return Estimate(**kw)
 
-    @property
-    def spikes(self) -> np.ndarray:
-        """Samples removed as spikes, per laser, shape (n_lasers,)."""
-        return self.spike_mask.sum(axis=0)
-
-    @property
-    def dropouts(self) -> np.ndarray:
-        """Samples missing (NaN/inf) in the input, per laser, shape (n_lasers,)."""
-        return self.dropout_mask.sum(axis=0)
-
     def __post_init__(self) -> None:
         n = len(self.contact_force_N)
         for name in ("contact_position_m", "wire_height_m", "accel_max_m_s2", "valid", "force_raw_N"):
@@ -123,41 +104,32 @@ class Estimate:
                 raise ValueError(f"Estimate.{name} has {len(getattr(self, name))} rows, expected {n}")
 
 
-def _frame_line(cfg: Config, frame_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Spring-base line (b0, b1) per row from the frame lasers; rows with none are not ok."""
-    xf = np.array([las.x_m for las in cfg.sensors.frame_laser])
-    ok = np.isfinite(frame_h)
-    line = np.full((len(frame_h), 2), np.nan)
-    line[:, 1] = 0.0
-    if len(xf) >= 2:
-        both = ok[:, 0] & ok[:, 1]
-        slope = (frame_h[:, 1] - frame_h[:, 0]) / (xf[1] - xf[0])
-        line[both, 1] = slope[both]
-        line[both, 0] = frame_h[both, 0] - slope[both] * xf[0]
-    for j in range(len(xf)):  # one frame laser left: assume no roll
-        alone = ok[:, j] & np.isnan(line[:, 0])
-        line[alone, 0] = frame_h[alone, j]
-    return line, np.isfinite(line[:, 0])
-
-
 def check_identifiable(cfg: Config, model: StripModel, min_independence: float = 1e-3) -> None:
-    """Raise :class:`ModelError` when the lasers cannot identify a point load (P, a) on the strip.
+    """Raise :class:`ModelError` when the lasers cannot identify a point load (P, a) on the strip
+    (:class:`ConfigError` when the model is not the FE strip model the estimators need).
 
     The fit's Jacobian columns ∂v/∂P = G(x_L, a) and ∂v/∂a ∝ ∂G/∂a (centred when the frame heave is
     fitted too) must stay independent over the whole strip: the smallest to largest singular value
     of the normalised pair is checked on a grid of contact positions.
     """
-    mode = cfg.sensors.frame_mode
+    if not isinstance(model, StripModel):
+        raise ConfigError(
+            f"{cfg.source} [model].kind: the estimators need the 'fe' model, got '{cfg.model.kind}' "
+            "(the paper's model is for `ocsw model` comparisons only)"
+        )
+    frame = frame_mode(cfg)
+    options = frame.fit_options
     n_l = len(cfg.sensors.laser)
-    if mode == "free" and n_l < 4:
+    if options.with_offset and n_l < options.min_lasers:
         raise ModelError(
-            f"{cfg.source}: frame 'free' fits the force, the contact point and the unmeasured frame heave "
-            f"(3 unknowns per sample), which needs at least 4 strip lasers for a least-squares fit; got {n_l}"
+            f"{cfg.source}: frame '{frame.name}' fits the force, the contact point and the unmeasured frame heave "
+            f"(3 unknowns per sample), which needs at least {options.min_lasers} strip lasers for a least-squares "
+            f"fit; got {n_l}"
         )
     half = cfg.slider.length_m / 2
     a = np.linspace(-half, half, 81)
     g, dg = GreenTable(model, cfg.sensors.laser_x_m).with_slope(a)
-    if mode == "free":
+    if options.with_offset:
         g, dg = g - g.mean(axis=1, keepdims=True), dg - dg.mean(axis=1, keepdims=True)
     worst, where = np.inf, 0.0
     for i in range(len(a)):
@@ -177,19 +149,56 @@ def check_identifiable(cfg: Config, model: StripModel, min_independence: float =
         )
 
 
-def tare_ranges(time_s: np.ndarray, laser_range_m: np.ndarray, cfg: Config) -> np.ndarray:
-    """Zero-load range of each laser: the median over ``[sensors] tare_window_s``, m, shape (L,)."""
-    window = cfg.sensors.tare_window_s
-    if window is None:
-        raise ConfigError(f"{cfg.source} [sensors].tare_window_s: frame 'fixed' needs a zero-load tare window")
-    tare = (time_s >= window[0]) & (time_s <= window[1])
-    if tare.sum() < 2:
-        raise ModelError(f"tare window {list(window)} s holds {int(tare.sum())} samples; need at least 2")
-    with np.errstate(all="ignore"):
-        y0 = np.nanmedian(laser_range_m[tare], axis=0)
-    if not np.isfinite(y0).all():
-        raise ModelError(f"tare window {list(window)} s: a laser has no valid reading in it")
-    return y0
+@dataclass(frozen=True)
+class ModalLoads:
+    """The inertia and damping loads' static response in the first modes, per sample.
+
+    K⁻¹ M Ψ = Ψ diag(1/ω²) and K⁻¹ C Ψ = Ψ diag(2ζ/ω) (modal damping), so the loads' response is
+    Ψ·q_dyn with q_dyn = c̈_abs/ω² + 2ζ ċ_rel/ω, shape (n, N_BASIS).
+
+    Attributes
+    ----------
+    psi_l : ndarray, shape (n_lasers, N_BASIS)
+        The modes at the lasers.
+    q_inertia : ndarray, shape (n, N_BASIS) or None
+        c̈_abs/ω² from the strip's absolute motion; None for a quasi-static estimator.
+    """
+
+    psi_l: np.ndarray
+    basis: np.ndarray
+    omega_rad_s: np.ndarray
+    damping_ratio: float
+    fs_hz: float
+    band_hz: float
+    filter_order: int
+    q_inertia: np.ndarray | None
+
+    @classmethod
+    def of(cls, model: StripModel, cfg: Config, laser_height_m: np.ndarray, fs_hz: float, quasi_static: bool):
+        est = cfg.estimation
+        x_l = np.asarray(cfg.sensors.laser_x_m)
+        psi_l = model.interpolation(x_l) @ model.modes[:, :N_BASIS]
+        basis = shape_basis(model, x_l)
+        omega = model.omega_rad_s[:N_BASIS]
+        band = min(est.inertia_band_hz, 0.45 * fs_hz)  # the inertia correction's band (wider than the output's)
+        q_inertia = None
+        if not quasi_static:
+            y_filled = fill_missing_lasers(laser_height_m, basis)  # for the modal motion only
+            c_abs, abs_ok = basis_coordinates(-y_filled, psi_l)
+            c_abs_dd = second_difference(lowpass(fill_rows(c_abs, abs_ok), fs_hz, band, est.filter_order), fs_hz)
+            q_inertia = c_abs_dd / omega**2
+        return cls(psi_l, basis, omega, cfg.slider.damping_ratio, fs_hz, band, est.filter_order, q_inertia)
+
+    def q_dyn(self, v_rel: np.ndarray | None, n: int) -> np.ndarray:
+        """q_dyn (n, N_BASIS): inertia, plus damping from the relative deflection ``v_rel`` (n, L)."""
+        if self.q_inertia is None:
+            return np.zeros((n, N_BASIS))
+        q_dyn = self.q_inertia.copy()
+        if v_rel is not None:
+            c_rel, rel_ok = basis_coordinates(fill_missing_lasers(v_rel, self.basis), self.psi_l)
+            c_rel_f = lowpass(fill_rows(c_rel, rel_ok), self.fs_hz, self.band_hz, self.filter_order)
+            q_dyn += first_difference(c_rel_f, self.fs_hz) * (2 * self.damping_ratio / self.omega_rad_s)
+        return q_dyn
 
 
 def estimate_run(
@@ -224,191 +233,43 @@ def estimate_run(
     row_offset : int
         Run row of the first row here (aligns the spike detector's noise chunks).
     """
-    est_cfg, det = cfg.estimation, cfg.detection
     n = laser_range_m.shape[0]
     if n < 8:
         raise ModelError(f"a run needs at least 8 samples to estimate, got {n}")
     fs = float(fs_hz) if fs_hz is not None else 1.0 / float(np.median(np.diff(time_s)))
-    mode = cfg.sensors.frame_mode
-    estimator = est_cfg.estimator
-    if estimator == "auto":
-        estimator = "point_load"
-    if estimator == "transfer_matrix" and mode != "fixed":
-        raise ConfigError(
-            f"{cfg.source} [estimation].estimator: 'transfer_matrix' (the paper's P = ΣMY) is valid only "
-            f"with a fixed frame; this run's frame is '{mode}' (frame heave would read as force)"
-        )
+    frame = frame_mode(cfg)
+    name = estimator_name(cfg, frame)
     if model is None:
         if cfg.model.kind != "fe":
             raise ConfigError(f"{cfg.source} [model].kind: estimators need the 'fe' model, got '{cfg.model.kind}'")
         model = build_model(cfg)
         check_identifiable(cfg, model)  # a caller passing its model (the pipeline) checked it once
-    h0 = cfg.sensors.base_height_m
-    x_l = np.asarray(cfg.sensors.laser_x_m)
+    table = GreenTable(model, cfg.sensors.laser_x_m)
+    solver = build_solver(name, model, table, frame, cfg.slider.length_m / 2)
 
-    def cleaned(ranges_m: np.ndarray) -> CleanLasers:
-        return clean_lasers(
-            ranges_m,
-            spike_threshold=est_cfg.spike_threshold_mm / 1000,
-            mad_factor=est_cfg.spike_mad_factor,
-            max_bridge_samples=round(est_cfg.max_bridge_s * fs),
-            row_offset=row_offset,
-        )
+    cleaner = LaserCleaner.from_config(cfg, fs, row_offset)
+    clean = cleaner(laser_range_m)
+    y = cfg.sensors.base_height_m + clean.values  # strip underside height above rail, m, (n, L)
+    bases = frame.spring_bases(FrameInputs(time_s, laser_range_m, y, frame_range_m, cleaner, tare_m))
+    loads = ModalLoads.of(model, cfg, y, fs, solver.quasi_static)
 
-    clean = cleaned(laser_range_m)
-    y = h0 + clean.values  # strip underside height above rail, m, (n, L)
+    def solve(v_rel: np.ndarray | None) -> tuple[PointLoadFit, np.ndarray]:
+        q_dyn = loads.q_dyn(v_rel, n)
+        vs = bases.deflection_m + q_dyn @ loads.psi_l.T
+        vs[~bases.row_ok] = np.nan
+        return solver(vs), q_dyn
 
-    # spring bases: v = b(x_L) − y (down-positive deflection relative to the unloaded strip)
-    row_ok = np.ones(n, dtype=bool)
-    frame_spike = np.zeros(frame_range_m.shape, dtype=bool)
-    if mode == "measured":
-        fclean = cleaned(frame_range_m)
-        frame_spike = fclean.spike
-        line, frame_ok = _frame_line(cfg, h0 + fclean.values)
-        row_ok &= frame_ok
-        v = line[:, :1] + line[:, 1:] * x_l[None, :] - y
-    elif mode == "fixed":
-        y0 = h0 + (tare_m if tare_m is not None else tare_ranges(time_s, laser_range_m, cfg))
-        coef = np.polyfit(x_l, y0, 1)  # unloaded strip line (laser mounting residuals kept in y0)
-        line = np.tile([coef[1], coef[0]], (n, 1))
-        v = y0[None, :] - y
-    else:
-        line = np.zeros((n, 2))
-        v = -y
-
-    psi = model.modes[:, :N_BASIS]
-    psi_l = model.interpolation(x_l) @ psi
-    basis = shape_basis(model, x_l)
-    y_filled = fill_missing_lasers(y, basis)  # for the modal motion only; the fit uses measured lasers
-    c_abs, abs_ok = basis_coordinates(-y_filled, psi_l)
-    band = min(est_cfg.inertia_band_hz, 0.45 * fs)  # the inertia correction's band (wider than the output's)
-    c_abs_dd = second_difference(lowpass(fill_rows(c_abs, abs_ok), fs, band, est_cfg.filter_order), fs)
-    # K⁻¹ M Ψ = Ψ diag(1/ω²) and K⁻¹ C Ψ = Ψ diag(2ζ/ω) (modal damping): the inertia and damping
-    # loads' static response is Ψ·q_dyn with q_dyn = c̈_abs/ω² + 2ζ ċ_rel/ω, per sample (n, k)
-    omega = model.omega_rad_s[:N_BASIS]
-    zeta = cfg.slider.damping_ratio
-    q_inertia = c_abs_dd / omega**2
-    table = GreenTable(model, x_l)
-    half = cfg.slider.length_m / 2
-    a_range = (-half, half)
-    with_offset = mode == "free"
-    min_lasers = 4 if with_offset else 3
-
-    def solve(v_rel: np.ndarray | None):
-        q_dyn = q_inertia.copy()
-        if v_rel is not None:
-            c_rel, rel_ok = basis_coordinates(fill_missing_lasers(v_rel, basis), psi_l)
-            c_rel_d = first_difference(lowpass(fill_rows(c_rel, rel_ok), fs, band, est_cfg.filter_order), fs)
-            q_dyn += c_rel_d * (2 * zeta / omega)
-        if estimator == "transfer_matrix":  # the paper's method as published: quasi-static
-            q_dyn[:] = 0.0
-        vs = v + q_dyn @ psi_l.T
-        vs[~row_ok] = np.nan
-        if estimator == "transfer_matrix":
-            return _transfer_matrix(model, x_l, vs), q_dyn
-        fit = fit_point_load(
-            vs,
-            table,
-            with_offset=with_offset,
-            a_range_m=a_range,
-            n_grid=41 if with_offset else 11,
-            n_iter=6 if with_offset else 2,
-            min_lasers=min_lasers,
-            start="grid" if with_offset else "linear",
-        )
-        return fit, q_dyn
-
-    if mode == "free":
-        first, _ = solve(None)
-        b0 = -fill_rows(first.offset_m, np.isfinite(first.force_N))
-        line = np.stack([b0, np.zeros(n)], axis=1)
-        fit, q_dyn = solve(line[:, :1] - y)
-        line[:, 0] = -fill_rows(fit.offset_m, np.isfinite(fit.force_N))
-    else:
-        fit, q_dyn = solve(v)
-
+    fit, q_dyn, line = frame.fit(solve, bases, y)
     solved = np.isfinite(fit.force_N)
-    order = est_cfg.filter_order
-    p_raw = fill_rows(fit.force_N, solved)
-    a_raw = fill_rows(fit.position_m, solved)
-    p_wide = lowpass(p_raw, fs, min(est_cfg.force_band_hz, 0.45 * fs), order)
-    stats_band = min(est_cfg.stats_band_hz, 0.45 * fs)
-    p_stats = lowpass(p_raw, fs, stats_band, order)
-    moment = lowpass(p_raw * a_raw, fs, stats_band, order)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        a_stats = np.where(p_stats > MIN_CONTACT_N, moment / p_stats, np.nan)
-    a_stats = np.clip(a_stats, -half, half)
-    # margin the filters smear an unsolved row over
-    margin = math.ceil(2.0 * fs / stats_band)
-    # a gap in time_s breaks the uniform sampling every filter assumes: the rows on both sides of
-    # it are unusable for the filters' margin (they are kept, with valid = False)
-    step = np.diff(time_s)
-    brk = np.zeros(n, dtype=bool)
-    jumps = np.flatnonzero(step > 1.5 / fs)
-    brk[jumps] = True
-    brk[jumps + 1] = True
-    valid = ~dilate(~solved | brk, margin)
-
-    # strip underside at the contact point: b(a) − [P·G(a,a) − inertia(a) − damping(a)]
-    a_eval = np.where(np.isfinite(a_stats), a_stats, 0.0)
-    g_aa = self_flexibility_table(model)(a_eval)[:, 0]
-    v_a = p_wide * g_aa - np.einsum("nk,nk->n", mode_shape_table(model, N_BASIS)(a_eval), q_dyn)
-    b_a = line[:, 0] + line[:, 1] * a_eval
-    # the wire height is geometry, like the stagger: reported in the statistics band. Rows without
-    # a spring-base line (frame lasers missing) are bridged for the filter, which would otherwise
-    # spread their NaN over the whole block, and reported NaN themselves.
-    wire_raw = b_a - v_a
-    wire_ok = np.isfinite(wire_raw)
-    wire = lowpass(fill_rows(wire_raw, wire_ok), fs, stats_band, order) + cfg.sensors.strip_height_m
-    wire = np.where(np.isfinite(a_stats) & wire_ok, wire, np.nan)
-
-    # acceleration per laser from the lasers that were measured; gaps filled with the fit's shape
-    missing = ~np.isfinite(y) | clean.bridged | brk[:, None]
-    y_fill = y.copy()
-    gaps = np.flatnonzero(missing.any(axis=1))  # the fitted shape is needed only there
-    if gaps.size:
-        line_g = line[gaps]
-        y_fit = (
-            line_g[:, :1]
-            + line_g[:, 1:] * x_l[None, :]
-            - (p_raw[gaps, None] * table(a_raw[gaps]) - q_dyn[gaps] @ psi_l.T)
-        )
-        y_fill[gaps] = np.where(missing[gaps], y_fit, y[gaps])
-    finite = np.isfinite(y_fill).all(axis=1)
-    if not finite.all():
-        y_fill = np.where(np.isfinite(y_fill), y_fill, fill_rows(y_fill, finite))
-    a_band = min(det.accel_band_hz, 0.45 * fs)
-    accel = band_limited_acceleration(y_fill, fs, a_band, order)
-    acc_margin = math.ceil(2.0 * fs / a_band)
-    accel[dilate(missing, acc_margin)] = np.nan
-    mag = np.where(np.isfinite(accel), np.abs(accel), -1.0)
-    accel_max = mag.max(axis=1)
-    accel_max[accel_max < 0] = np.nan
-
-    diag = {
-        "estimator": estimator,
-        "frame_mode": mode,
-        "fs_hz": fs,
-        "force_band_hz": float(min(est_cfg.force_band_hz, 0.45 * fs)),
-        "stats_band_hz": float(stats_band),
-        "accel_band_hz": float(a_band),
-        "filter": f"zero-phase Butterworth order {order} (forward-backward), central differences",
-        "inertia_basis_modes": N_BASIS,
-        "residual_rms_um_median": float(np.nanmedian(fit.residual_rms_m) * 1e6) if solved.any() else None,
-        "rows_solved_pct": float(100.0 * solved.mean()),
-        "rows_valid_pct": float(100.0 * valid.mean()),
-        "spikes_removed": int(clean.spike.sum()),
-        "frame_spikes_removed": int(frame_spike.sum()),
-        "samples_bridged": int(clean.bridged.sum()),
-        "samples_missing": int(clean.missing.sum()),
-        "time_gaps": len(jumps),
-    }
+    bl = band_limited(fit, fs, cfg)
+    valid, at_gap, gaps = valid_rows(solved, time_s, fs, bl.stats_band_hz)
+    accel_max = strip_acceleration_max(cfg, fs, clean, y, at_gap, (line, table, loads.psi_l, bl, q_dyn))
+    diag = _diagnostics(cfg, fs, name, fit, clean, bases.frame_spike, valid, len(gaps))
     return Estimate(
-        contact_force_N=p_wide,
-        contact_force_stats_N=p_stats,
-        contact_position_m=a_stats,
-        wire_height_m=wire,
-        accel_m_s2=-accel,  # heights are up-positive already; sign kept up-positive
+        contact_force_N=bl.force_N,
+        contact_force_stats_N=bl.force_stats_N,
+        contact_position_m=bl.position_m,
+        wire_height_m=wire_height(model, cfg, fs, bl, line, q_dyn),
         accel_max_m_s2=accel_max,
         valid=valid,
         force_raw_N=fit.force_N,
@@ -419,10 +280,43 @@ def estimate_run(
         laser_height_m=y,
         spike_mask=clean.spike,
         dropout_mask=clean.dropout,
-        frame_spike_mask=frame_spike,
+        frame_spike_mask=bases.frame_spike,
         dynamic_modal=q_dyn,
         diagnostics=diag,
     )
+
+
+def _diagnostics(
+    cfg: Config,
+    fs: float,
+    name: str,
+    fit: PointLoadFit,
+    clean: CleanLasers,
+    frame_spike: np.ndarray,
+    valid: np.ndarray,
+    n_gaps: int,
+) -> dict[str, Any]:
+    """The estimator's provenance for the summary: estimator, bands, filters, coverage."""
+    est = cfg.estimation
+    solved = np.isfinite(fit.force_N)
+    return {
+        "estimator": name,
+        "frame_mode": cfg.sensors.frame_mode,
+        "fs_hz": fs,
+        "force_band_hz": float(min(est.force_band_hz, 0.45 * fs)),
+        "stats_band_hz": float(min(est.stats_band_hz, 0.45 * fs)),
+        "accel_band_hz": float(min(cfg.detection.accel_band_hz, 0.45 * fs)),
+        "filter": f"zero-phase Butterworth order {est.filter_order} (forward-backward), central differences",
+        "inertia_basis_modes": N_BASIS,
+        "residual_rms_um_median": float(np.nanmedian(fit.residual_rms_m) * 1e6) if solved.any() else None,
+        "rows_solved_pct": float(100.0 * solved.mean()),
+        "rows_valid_pct": float(100.0 * valid.mean()),
+        "spikes_removed": int(clean.spike.sum()),
+        "frame_spikes_removed": int(frame_spike.sum()),
+        "samples_bridged": int(clean.bridged.sum()),
+        "samples_missing": int(clean.missing.sum()),
+        "time_gaps": n_gaps,
+    }
 
 
 def fitted_shape(est: Estimate, model: StripModel, rows: np.ndarray, x_m: np.ndarray) -> np.ndarray:
@@ -452,23 +346,4 @@ def fitted_shape(est: Estimate, model: StripModel, rows: np.ndarray, x_m: np.nda
     return y
 
 
-def _transfer_matrix(model: StripModel, x_l: np.ndarray, vs: np.ndarray):
-    """The paper's estimator: F = D⁻¹ Y at the laser positions, P = ΣF, a = Σ F x / P."""
-    from .pointload import PointLoadFit
-
-    n = vs.shape[0]
-    force = np.full(n, np.nan)
-    pos = np.full(n, np.nan)
-    ok = np.isfinite(vs)
-    for cols, group in pattern_groups(ok, 3):
-        rows = np.arange(n) if group is None else group
-        m = np.linalg.inv(model.flexibility(x_l[cols], x_l[cols]))
-        f = vs[np.ix_(rows, cols)] @ m.T
-        force[rows] = f.sum(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pos[rows] = (f @ x_l[cols]) / force[rows]
-    counts = np.where(np.isfinite(force), ok.sum(axis=1), 0)
-    return PointLoadFit(force, pos, np.zeros(n), np.zeros(n), counts)
-
-
-__all__ = ["CleanLasers", "Estimate", "estimate_run"]
+__all__ = ["MIN_CONTACT_N", "N_BASIS", "Estimate", "check_identifiable", "estimate_run", "fitted_shape", "tare_ranges"]

@@ -16,6 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.ndimage
 
+from ..config import Config
+from ..rows import true_runs
+
 
 @dataclass(frozen=True)
 class CleanLasers:
@@ -64,20 +67,15 @@ def _runs_to_index(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.repeat(starts - first, lengths) + np.arange(int(lengths.sum()))
 
 
-def gap_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (exclusive) indices of the True runs of a 1-D bool mask."""
-    m = np.concatenate([[False], mask, [False]])
-    d = np.diff(m.astype(np.int8))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
 #: Rows per chunk of the robust noise estimate, aligned to the run's row numbers, so that a block
 #: of a streamed run sees the same thresholds as the whole run.
 SIGMA_CHUNK = 8192
 
 
 #: median-of-7 selection network (13 compare-exchanges; checked on all 0/1 inputs in the tests)
-_MEDIAN7 = ((0, 5), (0, 3), (1, 6), (2, 4), (0, 1), (3, 5), (2, 6), (2, 3), (3, 6), (4, 5), (1, 4), (1, 3), (3, 4))
+MEDIAN7_NETWORK = (
+    (0, 5), (0, 3), (1, 6), (2, 4), (0, 1), (3, 5), (2, 6), (2, 3), (3, 6), (4, 5), (1, 4), (1, 3), (3, 4),
+)  # fmt: skip
 _MEDIAN_CHUNK = 16384
 
 
@@ -97,7 +95,7 @@ def running_median(x: np.ndarray, window: int = 7) -> np.ndarray:
     for lo in range(0, n, _MEDIAN_CHUNK):
         m = min(lo + _MEDIAN_CHUNK, n) - lo
         a = [padded[lo + i : lo + i + m] for i in range(7)]
-        for i, j in _MEDIAN7:
+        for i, j in MEDIAN7_NETWORK:
             low = np.minimum(a[i], a[j])
             a[j] = np.maximum(a[i], a[j])
             a[i] = low
@@ -183,7 +181,7 @@ def clean_lasers(
     bridged = np.zeros_like(dropout)
     if max_bridge_samples > 0:
         for j in range(n_l):
-            starts, ends = gap_runs(np.isnan(x[:, j]))
+            starts, ends = true_runs(np.isnan(x[:, j]))
             short = (ends - starts <= max_bridge_samples) & (starts > 0) & (ends < len(x))
             if not short.any():
                 continue
@@ -195,6 +193,31 @@ def clean_lasers(
     return CleanLasers(values=x, spike=spike, dropout=dropout, bridged=bridged)
 
 
+@dataclass(frozen=True)
+class LaserCleaner:
+    """:func:`clean_lasers` with the ``[estimation]`` settings of one run: call it on ranges
+    (n, k), m."""
+
+    spike_threshold_m: float
+    mad_factor: float
+    max_bridge_samples: int
+    row_offset: int = 0
+
+    @classmethod
+    def from_config(cls, cfg: Config, fs_hz: float, row_offset: int = 0) -> LaserCleaner:
+        est = cfg.estimation
+        return cls(est.spike_threshold_mm / 1000, est.spike_mad_factor, round(est.max_bridge_s * fs_hz), row_offset)
+
+    def __call__(self, ranges_m: np.ndarray) -> CleanLasers:
+        return clean_lasers(
+            ranges_m,
+            spike_threshold=self.spike_threshold_m,
+            mad_factor=self.mad_factor,
+            max_bridge_samples=self.max_bridge_samples,
+            row_offset=self.row_offset,
+        )
+
+
 def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
     """Grow True runs by ``margin`` samples on each side along axis 0, shape as ``mask`` (1-D or
     2-D); per column from the runs' edges, so a sparse mask costs little."""
@@ -204,7 +227,7 @@ def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
     n = len(flat)
     out = np.zeros(flat.shape, dtype=bool)
     for j in range(flat.shape[1]):
-        starts, ends = gap_runs(flat[:, j])
+        starts, ends = true_runs(flat[:, j])
         if not starts.size:
             continue
         edge = np.zeros(n + 1, dtype=np.int32)  # +1 where a grown run starts, -1 where it ends

@@ -8,13 +8,13 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..estimate.filters import band_limited_acceleration
-from .drives import _LabDrive, _Setup
+from .drives import LabDrive, SimSetup
 from .dynamics import FrameFollower, StripDynamics
 from .sensors import apply_dirt, heights_to_ranges_mm
 from .writer import TRUTH_UNITS
 
 
-def _blocks(setup: _Setup) -> Iterator[dict[str, np.ndarray]]:
+def _blocks(setup: SimSetup) -> Iterator[dict[str, np.ndarray]]:
     """Noiseless per-sample blocks at the output rate (heights, truth, kinematics)."""
     cfg = setup.cfg
     k = setup.oversample
@@ -31,7 +31,7 @@ def _blocks(setup: _Setup) -> Iterator[dict[str, np.ndarray]]:
         t = np.arange(j0 * k, (j0 + nb) * k, dtype=np.int64) / fs_int
         c, v = drive.kinematics(t)
         sp = None
-        if isinstance(drive, _LabDrive):
+        if isinstance(drive, LabDrive):
             x_c, p = drive.contact_and_force(t)
         else:
             sp = drive.line.span(c)
@@ -100,7 +100,7 @@ def _with_accel(blocks: Iterator[dict[str, np.ndarray]], fs_hz: float, band_hz: 
         yield emit(buf, a, len(buf["time_s"]))
 
 
-def _finish(setup: _Setup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dict, dict]]:
+def _finish(setup: SimSetup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dict, dict]]:
     """Lasers with noise and dirt: yields (run columns, truth columns, noiseless heights)."""
     cfg = setup.cfg
     h0 = cfg.sensors.base_height_m
@@ -131,5 +131,5 @@ def _finish(setup: _Setup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dict,
         row += n
 
 
-def _stream(setup: _Setup) -> Iterator[tuple[dict, dict, dict]]:
+def stream_blocks(setup: SimSetup) -> Iterator[tuple[dict, dict, dict]]:
     return _finish(setup, _with_accel(_blocks(setup), setup.fs_hz, setup.cfg.detection.accel_band_hz))

@@ -13,7 +13,7 @@ import numpy as np
 from ..config import Config
 from ..errors import UsageError, suggest
 from .line import ForceModel, Overbridge
-from .writer import _Sink
+from .writer import ParquetSink
 
 __all__ = ["SimOptions", "SimulatedRun"]
 
@@ -124,7 +124,7 @@ class SimulatedRun:
 
     def write(self, out_path: str | os.PathLike[str]) -> dict[str, Path]:
         """Write the run, truth, masts and events files (same bytes as :func:`write_simulation`)."""
-        sink = _Sink(Path(out_path), list(self.columns), self.metadata, self.row_group_rows)
+        sink = ParquetSink(Path(out_path), list(self.columns), self.metadata, self.row_group_rows)
         try:
             step = self.row_group_rows
             for a in range(0, self.n_samples, step):

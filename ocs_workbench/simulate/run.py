@@ -30,12 +30,13 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
-from .drives import _lab_setup, _Setup, _track_setup
-from .engine import _stream
+from .drives import SimSetup
+from .engine import stream_blocks
 from .options import SimOptions, SimulatedRun
+from .setup import lab_setup, track_setup
 from .writer import RUN_UNITS as RUN_UNITS
 from .writer import TRUTH_UNITS as TRUTH_UNITS
-from .writer import _Sink
+from .writer import ParquetSink
 
 __all__ = [
     "SimOptions",
@@ -50,9 +51,9 @@ __all__ = [
 # --------------------------------------------------------------------------- public API
 
 
-def _collect(setup: _Setup) -> SimulatedRun:
+def _collect(setup: SimSetup) -> SimulatedRun:
     runs, truths, strip, frame = [], [], [], []
-    for run, truth, heights in _stream(setup):
+    for run, truth, heights in stream_blocks(setup):
         runs.append(run)
         truths.append(truth)
         strip.append(heights["strip"])
@@ -75,16 +76,16 @@ def _collect(setup: _Setup) -> SimulatedRun:
 
 
 def _write(
-    out_path: str | os.PathLike[str], setup: _Setup, progress: Callable[[int, int], None] | None
+    out_path: str | os.PathLike[str], setup: SimSetup, progress: Callable[[int, int], None] | None
 ) -> dict[str, Path]:
     cfg = setup.cfg
     cols = ["time_s", "chainage_m", "speed_kmh", *(las.column for las in cfg.sensors.laser)]
     if setup.measured:
         cols += [las.column for las in cfg.sensors.frame_laser]
-    sink = _Sink(Path(out_path), cols, setup.metadata, setup.row_group_rows)
+    sink = ParquetSink(Path(out_path), cols, setup.metadata, setup.row_group_rows)
     done = 0
     try:
-        for run, truth, _ in _stream(setup):
+        for run, truth, _ in stream_blocks(setup):
             sink.write(run, truth)  # re-chunked into fixed row groups inside
             done += len(run["time_s"])
             if progress is not None:
@@ -132,7 +133,7 @@ def simulate_run(
         Fields of :class:`SimOptions`.
     """
     return _collect(
-        _track_setup(
+        track_setup(
             cfg,
             length_m=length_m,
             speed_kmh=speed_kmh,
@@ -177,7 +178,7 @@ def write_simulation(
     dict
         ``{"run": Path, "truth": Path, "masts": Path, "events": Path}``.
     """
-    setup = _track_setup(
+    setup = track_setup(
         cfg,
         length_m=length_m,
         speed_kmh=speed_kmh,
@@ -223,7 +224,7 @@ def simulate_lab_run(
         Run length; default last hold end + ``ramp_s`` + ``settle_s``.
     """
     return _collect(
-        _lab_setup(
+        lab_setup(
             cfg,
             holds,
             fs_hz=fs_hz,
@@ -258,4 +259,4 @@ def write_lab_simulation(
         "spikes": False,
     }
     args = {k: kwargs.pop(k, defaults[k]) for k in names}
-    return _write(out_path, _lab_setup(cfg, holds, options=kwargs, **args), progress)
+    return _write(out_path, lab_setup(cfg, holds, options=kwargs, **args), progress)

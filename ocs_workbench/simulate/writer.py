@@ -39,7 +39,7 @@ def _schema(columns: dict[str, np.ndarray], units: dict[str, str | None], metada
     return pa.schema(fields, metadata={k.encode(): v.encode() for k, v in metadata.items()} or None)
 
 
-class _Sink:
+class ParquetSink:
     """Atomic, row-group-streaming writer of the run and truth Parquet files plus masts/events."""
 
     def __init__(self, out: Path, run_columns: list[str], metadata: dict[str, str], row_group_rows: int) -> None:

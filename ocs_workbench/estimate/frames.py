@@ -1,0 +1,239 @@
+"""The frame modes: where the strip's spring bases are, as strategy objects with one interface.
+
+Each mode gives the spring-base line b(x) = b0 + b1·x and the strip's deflection relative to it
+at the lasers, v = b(x_L) − y (m, positive down), the point-load fit's options, and how the fit
+is run (one pass, or the free frame's two):
+
+- :class:`MeasuredFrame`: the frame lasers give b(x) (one laser: no roll);
+- :class:`FixedFrame`: the tare window gives each laser's zero-load reading;
+- :class:`FreeFrame`: unknown; a heave offset is fitted with (P, a), and the damping term of the
+  second pass uses the frame height of the first.
+
+:func:`frame_mode` picks the strategy from ``[sensors] frame_mode``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..config import Config
+from ..errors import ConfigError, ModelError
+from .modal import fill_rows
+from .pointload import PointLoadFit
+from .preprocess import LaserCleaner
+
+__all__ = [
+    "FitOptions",
+    "FixedFrame",
+    "FrameInputs",
+    "FrameMode",
+    "FreeFrame",
+    "MeasuredFrame",
+    "SpringBases",
+    "frame_line",
+    "frame_mode",
+    "tare_ranges",
+]
+
+#: One solve of the estimator: the relative deflection for the damping term (None: inertia only)
+#: → (fit, q_dyn (n, N_BASIS)).
+Solve = Callable[[np.ndarray | None], tuple[PointLoadFit, np.ndarray]]
+#: (fit, q_dyn (n, N_BASIS), spring-base line (n, 2)) after all passes
+FitPasses = tuple[PointLoadFit, np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How the point-load fit runs for a frame mode (see :func:`.pointload.fit_point_load`)."""
+
+    with_offset: bool  # fit a frame-heave offset β with (P, a)
+    min_lasers: int  # fewest valid lasers a sample is solved with
+    n_grid: int  # contact positions of the coarse search
+    n_iter: int  # Gauss–Newton iterations
+    start: str  # "linear" (closed-form start) or "grid"
+
+
+#: the fit without an offset (measured, fixed) and with it (free)
+STATIC_FIT = FitOptions(with_offset=False, min_lasers=3, n_grid=11, n_iter=2, start="linear")
+OFFSET_FIT = FitOptions(with_offset=True, min_lasers=4, n_grid=41, n_iter=6, start="grid")
+
+
+@dataclass(frozen=True)
+class FrameInputs:
+    """What a frame mode may read for one run or block.
+
+    Attributes
+    ----------
+    time_s : ndarray, shape (n,)
+    laser_range_m : ndarray, shape (n, n_lasers)
+        Raw strip-laser ranges (the tare window reads them), m.
+    laser_height_m : ndarray, shape (n, n_lasers)
+        Cleaned strip underside height above rail, m; NaN where missing.
+    frame_range_m : ndarray, shape (n, n_frame)
+    clean : LaserCleaner
+        The cleaning the strip lasers got (the frame lasers get the same).
+    tare_m : ndarray, shape (n_lasers,), optional
+        Fixed frame: zero-load ranges, m (default: from the tare window in these rows).
+    """
+
+    time_s: np.ndarray
+    laser_range_m: np.ndarray
+    laser_height_m: np.ndarray
+    frame_range_m: np.ndarray
+    clean: LaserCleaner
+    tare_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class SpringBases:
+    """The spring bases of one run or block.
+
+    Attributes
+    ----------
+    line_m : ndarray, shape (n, 2)
+        Spring-base line (b0 m, b1 m/m) above rail; zeros for the free frame (not known yet).
+    deflection_m : ndarray, shape (n, n_lasers)
+        v = b(x_L) − y, m, positive down (the free frame: −y).
+    row_ok : ndarray of bool, shape (n,)
+        Rows whose spring bases are known (measured frame: a frame laser read).
+    frame_spike : ndarray of bool, shape (n, n_frame)
+        Frame-laser samples removed as spikes.
+    """
+
+    line_m: np.ndarray
+    deflection_m: np.ndarray
+    row_ok: np.ndarray
+    frame_spike: np.ndarray
+
+
+class FrameMode(Protocol):
+    """Where the spring bases are: one strategy per ``[sensors] frame_mode``."""
+
+    name: str
+    fit_options: FitOptions
+
+    def spring_bases(self, inputs: FrameInputs) -> SpringBases:
+        """The spring-base line and the deflection relative to it."""
+        ...
+
+    def fit(self, solve: Solve, bases: SpringBases, laser_height_m: np.ndarray) -> FitPasses:
+        """Run the estimator: (fit, q_dyn (n, k), spring-base line (n, 2) as finally known)."""
+        ...
+
+
+def _one_pass(solve: Solve, bases: SpringBases) -> FitPasses:
+    fit, q_dyn = solve(bases.deflection_m)
+    return fit, q_dyn, bases.line_m
+
+
+def frame_line(cfg: Config, frame_height_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spring-base line (b0, b1) per row, shape (n, 2), from the frame-laser heights (n, n_frame,
+    m above rail); and which rows have one, shape (n,). One frame laser left: no roll."""
+    frame_h = frame_height_m
+    xf = np.array([las.x_m for las in cfg.sensors.frame_laser])
+    ok = np.isfinite(frame_h)
+    line = np.full((len(frame_h), 2), np.nan)
+    line[:, 1] = 0.0
+    if len(xf) >= 2:
+        both = ok[:, 0] & ok[:, 1]
+        slope = (frame_h[:, 1] - frame_h[:, 0]) / (xf[1] - xf[0])
+        line[both, 1] = slope[both]
+        line[both, 0] = frame_h[both, 0] - slope[both] * xf[0]
+    for j in range(len(xf)):  # one frame laser left: assume no roll
+        alone = ok[:, j] & np.isnan(line[:, 0])
+        line[alone, 0] = frame_h[alone, j]
+    return line, np.isfinite(line[:, 0])
+
+
+def tare_ranges(time_s: np.ndarray, laser_range_m: np.ndarray, cfg: Config) -> np.ndarray:
+    """Zero-load range of each laser: the median over ``[sensors] tare_window_s``, m, shape (L,)."""
+    window = cfg.sensors.tare_window_s
+    if window is None:
+        raise ConfigError(f"{cfg.source} [sensors].tare_window_s: frame 'fixed' needs a zero-load tare window")
+    tare = (time_s >= window[0]) & (time_s <= window[1])
+    if tare.sum() < 2:
+        raise ModelError(f"tare window {list(window)} s holds {int(tare.sum())} samples; need at least 2")
+    with np.errstate(all="ignore"):
+        y0 = np.nanmedian(laser_range_m[tare], axis=0)
+    if not np.isfinite(y0).all():
+        raise ModelError(f"tare window {list(window)} s: a laser has no valid reading in it")
+    return y0
+
+
+@dataclass(frozen=True)
+class MeasuredFrame:
+    """Frame lasers measure the spring-base line."""
+
+    cfg: Config
+    name: str = "measured"
+    fit_options: FitOptions = STATIC_FIT
+
+    def spring_bases(self, inputs: FrameInputs) -> SpringBases:
+        fclean = inputs.clean(inputs.frame_range_m)
+        line, frame_ok = frame_line(self.cfg, self.cfg.sensors.base_height_m + fclean.values)
+        x_l = np.asarray(self.cfg.sensors.laser_x_m)
+        v = line[:, :1] + line[:, 1:] * x_l[None, :] - inputs.laser_height_m
+        return SpringBases(line, v, frame_ok, fclean.spike)
+
+    def fit(self, solve: Solve, bases: SpringBases, laser_height_m: np.ndarray):
+        return _one_pass(solve, bases)
+
+
+@dataclass(frozen=True)
+class FixedFrame:
+    """The frame does not move: each laser's zero-load reading (the tare) is its spring base."""
+
+    cfg: Config
+    name: str = "fixed"
+    fit_options: FitOptions = STATIC_FIT
+
+    def spring_bases(self, inputs: FrameInputs) -> SpringBases:
+        tare = inputs.tare_m
+        if tare is None:
+            tare = tare_ranges(inputs.time_s, inputs.laser_range_m, self.cfg)
+        y0 = self.cfg.sensors.base_height_m + tare
+        x_l = np.asarray(self.cfg.sensors.laser_x_m)
+        n = len(inputs.time_s)
+        coef = np.polyfit(x_l, y0, 1)  # unloaded strip line (laser mounting residuals kept in y0)
+        line = np.tile([coef[1], coef[0]], (n, 1))
+        v = y0[None, :] - inputs.laser_height_m
+        return SpringBases(line, v, np.ones(n, dtype=bool), np.zeros(inputs.frame_range_m.shape, dtype=bool))
+
+    def fit(self, solve: Solve, bases: SpringBases, laser_height_m: np.ndarray):
+        return _one_pass(solve, bases)
+
+
+@dataclass(frozen=True)
+class FreeFrame:
+    """Frame not measured: a heave offset is fitted; a first pass gives the frame height for the
+    damping term of the second."""
+
+    cfg: Config
+    name: str = "free"
+    fit_options: FitOptions = OFFSET_FIT
+
+    def spring_bases(self, inputs: FrameInputs) -> SpringBases:
+        n = len(inputs.time_s)
+        no_spikes = np.zeros(inputs.frame_range_m.shape, dtype=bool)
+        return SpringBases(np.zeros((n, 2)), -inputs.laser_height_m, np.ones(n, dtype=bool), no_spikes)
+
+    def fit(self, solve: Solve, bases: SpringBases, laser_height_m: np.ndarray):
+        n = len(laser_height_m)
+        first, _ = solve(None)
+        b0 = -fill_rows(first.offset_m, np.isfinite(first.force_N))
+        line = np.stack([b0, np.zeros(n)], axis=1)
+        fit, q_dyn = solve(line[:, :1] - laser_height_m)
+        line[:, 0] = -fill_rows(fit.offset_m, np.isfinite(fit.force_N))
+        return fit, q_dyn, line
+
+
+_MODES = {"measured": MeasuredFrame, "fixed": FixedFrame, "free": FreeFrame}
+
+
+def frame_mode(cfg: Config) -> FrameMode:
+    """The strategy for ``[sensors] frame_mode`` (validated by the config)."""
+    return _MODES[cfg.sensors.frame_mode](cfg)
