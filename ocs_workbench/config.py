@@ -1,4 +1,4 @@
-"""Frozen, validated configuration objects and the strict TOML loader (contract §2).
+"""Frozen, validated configuration objects and the strict TOML loader (``docs/data-format.md``).
 
 ``load_config(path)`` reads a TOML file; ``config_from_dict(data)`` builds the same objects
 from a mapping. Unknown keys are rejected with the nearest valid key suggested, and every value

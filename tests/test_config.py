@@ -1,4 +1,4 @@
-"""Config loading: every documented error pins its message and exit code (contract §2)."""
+"""Config loading: every documented error pins its message and exit code (docs/data-format.md)."""
 
 from __future__ import annotations
 

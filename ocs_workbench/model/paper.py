@@ -2,7 +2,7 @@
 model: a rigid beam on two springs plus the bending modes of a clamped–clamped beam over the
 whole strip.
 
-The physics notes (``notes/physics.md``) record why it is not the model to estimate with:
+The method page (``docs/method.md``) records why it is not the model to estimate with:
 clamped–clamped is the wrong boundary condition (the strip is statically simply supported,
 dynamically a free beam on springs), and eq. (12) is only an approximation of the
 clamped–clamped roots. Same sign convention as :mod:`.fe`: displacement and load positive down.

@@ -169,7 +169,7 @@ def write_simulation(
 ) -> dict[str, Path]:
     """Simulate a track run block by block and write it (bounded memory).
 
-    Writes ``OUT.parquet`` (contract §1), ``<stem>.truth.parquet``, ``<stem>.masts.csv`` and
+    Writes ``OUT.parquet`` (``docs/data-format.md``), ``<stem>.truth.parquet``, ``<stem>.masts.csv`` and
     ``<stem>.events.json`` (each atomically). Arguments as for :func:`simulate_run`;
     ``progress(done_rows, total_rows)`` is called after each block.
 
