@@ -1,4 +1,4 @@
-"""The data objects of a track run (contract §1) and the contract's constants.
+"""The data objects of a track run (docs/data-format.md) and the contract's constants.
 
 :class:`Run` (a run, or one block of it, in SI units), :class:`RunQuality` (data-quality findings,
 never errors) and :class:`RunHeader` (what a streamed analysis needs before its first block).
@@ -14,15 +14,19 @@ import numpy as np
 from ..rows import GAP_FACTOR
 
 __all__ = [
+    "COLUMN_UNITS",
     "GAP_FACTOR",
     "MAX_LISTED",
     "MAX_RANGE_MM",
     "METADATA_PREFIX",
+    "REQUIRED_COLUMNS",
     "SPEED_WINDOW_S",
     "STANDSTILL_KMH",
     "Run",
     "RunHeader",
     "RunQuality",
+    "direction_of",
+    "median_step_s",
 ]
 
 #: Prefix of the run's file-level key-value metadata (``ocsw.run_id``, ``ocsw.line``, ...).
@@ -37,8 +41,10 @@ SPEED_WINDOW_S = 0.5
 #: Row lists in :class:`RunQuality` and in messages are capped at this many entries.
 MAX_LISTED = 100
 
-_REQUIRED = ("time_s", "chainage_m")
-_UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
+#: Columns every run file has.
+REQUIRED_COLUMNS = ("time_s", "chainage_m")
+#: The ``unit`` field metadata the contract gives the scalar columns (lasers: ``mm``).
+COLUMN_UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
 
 
 @dataclass(frozen=True)
@@ -200,12 +206,12 @@ class Run:
     @property
     def fs_hz(self) -> float:
         """Sampling rate, Hz: 1 / median step of ``time_s`` (NaN with fewer than 2 rows)."""
-        return 1.0 / _median_dt(self.time_s)
+        return 1.0 / median_step_s(self.time_s)
 
     @property
     def direction(self) -> int:
         """+1 when chainage increases over the run (or does not change), -1 when it decreases."""
-        return _direction(self.chainage_m)
+        return direction_of(self.chainage_m)
 
 
 @dataclass(frozen=True)
@@ -236,14 +242,16 @@ class RunHeader:
         return max(self.chainage_first_m, self.chainage_last_m)
 
 
-def _direction(c: np.ndarray) -> int:
+def direction_of(c: np.ndarray) -> int:
+    """+1 when the finite values of ``c`` end at or above where they start (or are fewer than 2), else -1."""
     idx = np.flatnonzero(np.isfinite(c))
     if idx.size < 2:
         return 1
     return 1 if c[idx[-1]] - c[idx[0]] >= 0 else -1
 
 
-def _median_dt(t: np.ndarray) -> float:
+def median_step_s(t: np.ndarray) -> float:
+    """Median positive finite step of ``t``, s (NaN when there is none)."""
     dt = np.diff(t)
     dt = dt[np.isfinite(dt) & (dt > 0)]
     return float(np.median(dt)) if dt.size else float("nan")

@@ -1,23 +1,24 @@
-"""Schema checks of a run file from its footer alone (contract §1): :func:`inspect_schema`.
+"""Schema checks of a run file from its footer alone (docs/data-format.md): :func:`inspect_schema`,
+:func:`check_schema`.
 
-Also the read-only opening of a Parquet file with one-line errors (:class:`_open`), shared with
-:mod:`ocs_workbench.io.reader`.
+Also the read-only opening of a Parquet file with one-line errors (:func:`open_parquet`), used by
+:class:`ocs_workbench.io.reader.RunReader`.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from typing import Any
+from typing import BinaryIO
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..config import Config
 from ..errors import InputDataError, SchemaError, suggest
-from .run import _REQUIRED, _UNITS
+from .run import COLUMN_UNITS, REQUIRED_COLUMNS
 
-__all__ = ["inspect_schema"]
+__all__ = ["check_schema", "inspect_schema", "open_parquet", "short_message"]
 
 
 def inspect_schema(path: str | os.PathLike[str], config: Config, *, columns_extra: Sequence[str] = ()) -> pa.Schema:
@@ -46,15 +47,21 @@ def inspect_schema(path: str | os.PathLike[str], config: Config, *, columns_extr
         (with the nearest unclaimed column suggested), a non-numeric column, a ``unit`` field
         metadata value that disagrees with the contract.
     """
-    with _open(path) as (_, pf):
+    fh, pf = open_parquet(path)
+    try:
         schema = pf.schema_arrow
-    _check_schema(str(path), schema, config, columns_extra)
+    finally:
+        pf.close()
+        fh.close()
+    check_schema(str(path), schema, config, columns_extra)
     return schema
 
 
-def _check_schema(where: str, schema: pa.Schema, config: Config, columns_extra: Sequence[str]) -> None:
+def check_schema(where: str, schema: pa.Schema, config: Config, columns_extra: Sequence[str] = ()) -> None:
+    """Raise :class:`SchemaError` naming every problem of ``schema`` (see :func:`inspect_schema`);
+    ``where`` (the file) starts the message."""
     names = list(schema.names)
-    wanted: list[tuple[str, str, str | None]] = [(c, "required column", _UNITS[c]) for c in _REQUIRED]
+    wanted: list[tuple[str, str, str | None]] = [(c, "required column", COLUMN_UNITS[c]) for c in REQUIRED_COLUMNS]
     wanted += [(las.column, "laser column", "mm") for las in config.sensors.laser]
     wanted += [(las.column, "frame laser column", "mm") for las in config.sensors.frame_laser]
     claimed = {c for c, _, _ in wanted}
@@ -91,39 +98,27 @@ def _check_field(
     return problems
 
 
-class _open:
-    """Context manager: open ``path`` read-only as ``(file, ParquetFile)`` with readable errors."""
-
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = path
-        self.fh: Any = None
-        self.pf: pq.ParquetFile | None = None
-
-    def __enter__(self) -> tuple[Any, pq.ParquetFile]:
-        where = str(self.path)
-        try:
-            self.fh = open(self.path, "rb")  # closed in __exit__
-        except FileNotFoundError:
-            raise InputDataError(f"{where}: file not found") from None
-        except IsADirectoryError:
-            raise InputDataError(f"{where}: not a readable Parquet file (it is a directory)") from None
-        except OSError as exc:
-            raise InputDataError(f"{where}: cannot open ({exc.strerror or exc})") from None
-        try:
-            self.pf = pq.ParquetFile(self.fh, page_checksum_verification=True, pre_buffer=False)
-        except (pa.ArrowException, OSError, ValueError) as exc:
-            self.fh.close()
-            raise InputDataError(f"{where}: not a readable Parquet file ({_short(exc)})") from None
-        return self.fh, self.pf
-
-    def __exit__(self, *exc: object) -> None:
-        if self.pf is not None:
-            self.pf.close()
-        if self.fh is not None:
-            self.fh.close()
+def open_parquet(path: str | os.PathLike[str]) -> tuple[BinaryIO, pq.ParquetFile]:
+    """Open ``path`` read-only as ``(file, ParquetFile)`` (footer read, page checksums verified);
+    the caller closes both. A missing, unreadable or non-Parquet file is an :class:`InputDataError`."""
+    where = str(path)
+    try:
+        fh = open(path, "rb")  # closed by the caller
+    except FileNotFoundError:
+        raise InputDataError(f"{where}: file not found") from None
+    except IsADirectoryError:
+        raise InputDataError(f"{where}: not a readable Parquet file (it is a directory)") from None
+    except OSError as exc:
+        raise InputDataError(f"{where}: cannot open ({exc.strerror or exc})") from None
+    try:
+        pf = pq.ParquetFile(fh, page_checksum_verification=True, pre_buffer=False)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        fh.close()
+        raise InputDataError(f"{where}: not a readable Parquet file ({short_message(exc)})") from None
+    return fh, pf
 
 
-def _short(exc: BaseException) -> str:
+def short_message(exc: BaseException) -> str:
     """First sentence of an exception's message, for a one-line error."""
     text = " ".join(str(exc).split()) or type(exc).__name__
     text = text.split(". ")[0].rstrip(".")

@@ -12,7 +12,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .atomic import atomic_path
-from .run import _REQUIRED, _UNITS, METADATA_PREFIX
+from .run import COLUMN_UNITS, METADATA_PREFIX, REQUIRED_COLUMNS
 
 __all__ = ["write_run"]
 
@@ -61,13 +61,13 @@ def write_run(
     and ``mm`` (columns ending ``_mm``). Values are not validated, so tests can write bad runs.
     """
     columns = _as_columns(df_or_columns)
-    missing = [c for c in _REQUIRED if c not in columns]
+    missing = [c for c in REQUIRED_COLUMNS if c not in columns]
     if missing:
         raise ValueError(f"write_run: missing required column(s) {missing}")
     arrays, fields = [], []
     for name, values in columns.items():
         arr = _to_arrow(name, values, mm_dtype)
-        unit = _UNITS.get(name, "mm" if name.endswith("_mm") else None)
+        unit = COLUMN_UNITS.get(name, "mm" if name.endswith("_mm") else None)
         meta = {b"unit": unit.encode()} if unit else None
         arrays.append(arr)
         fields.append(pa.field(name, arr.type, metadata=meta))
@@ -96,12 +96,12 @@ def _to_arrow(name: str, values: Any, mm_dtype: str | None) -> pa.Array:
     if isinstance(values, pa.ChunkedArray):
         values = values.combine_chunks()
     if isinstance(values, pa.Array):
-        if name in _UNITS:
+        if name in COLUMN_UNITS:
             return values.cast(pa.float64())
         if name.endswith("_mm") and (mm_dtype or not pa.types.is_float64(values.type)):
             return values.cast(pa.from_numpy_dtype(np.dtype(mm_dtype or "float32")))
         return values
-    if name in _UNITS:
+    if name in COLUMN_UNITS:
         return pa.array(np.asarray(values, dtype=np.float64))
     if name.endswith("_mm"):
         arr = np.asarray(values)

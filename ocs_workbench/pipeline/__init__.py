@@ -1,0 +1,136 @@
+"""The analysis of one run, pure (no files): a chain of typed stages.
+
+::
+
+    RunReader ──blocks──▶ windows ──▶ EstimationAhead ──▶ cut_block ──▶ detect_block
+    (io.reader)           (read:      (estimate: clean,   (Block: own    (raw alarm and
+                          + overlap)   fit, filter;        rows, speed,   quality runs)
+                                       threads)            moving)              │
+                                                              │                 ▼
+                                                   SinkFeed ◀─┴────────▶ RunTally (Coverage,
+                                                   (sinks)                EstimatorTally, stats)
+                                                      ▲                         │
+                                                      └──── AnalysisResult ◀── summarise
+
+The run streams in blocks of rows (:class:`~ocs_workbench.pipeline.stages.BlockPlan`). Each
+block is estimated together with ``overlap`` rows of its neighbours on both sides (enough for
+every zero-phase filter to forget the block's edges), then cut back to its own rows, so the
+results are the same as for the whole run at once. Cleaning the lasers (spikes, dropouts) is the
+estimator's first step (:mod:`ocs_workbench.estimate.preprocess`). Detection keeps only raw runs
+per block and statistics only sums and extremes per section, so memory does not grow with the
+run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block.
+
+Modules: :mod:`.types` (the frozen values between stages), :mod:`.stages`, :mod:`.ahead`
+(estimation on threads), :mod:`.accumulate` (what is summed over blocks), :mod:`.summary`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from contextlib import AbstractContextManager, nullcontext
+from pathlib import Path
+
+from ..config import Config, load_config
+from ..io.masts import Masts, read_masts
+from ..io.reader import RunReader, open_run
+from .accumulate import Coverage, EstimatorTally, RunTally
+from .ahead import EstimationAhead, default_threads
+from .stages import (
+    DEFAULT_BLOCK_ROWS,
+    ONE_BLOCK_ROWS,
+    BlockPlan,
+    ModelSetup,
+    RowKeeper,
+    SinkFeed,
+    cut_block,
+    detect_block,
+    windows,
+)
+from .summary import estimation_step, summarise
+from .types import AnalysisContext, AnalysisResult, Block, BlockSink, EstimatedWindow, Progress, Source, Window
+
+__all__ = [
+    "DEFAULT_BLOCK_ROWS",
+    "ONE_BLOCK_ROWS",
+    "AnalysisContext",
+    "AnalysisResult",
+    "Block",
+    "BlockSink",
+    "Coverage",
+    "EstimatedWindow",
+    "EstimatorTally",
+    "Progress",
+    "Source",
+    "Window",
+    "analyze",
+    "default_threads",
+]
+
+
+def analyze(
+    run_path: str | Path | RunReader,
+    config: Config | str | Path,
+    *,
+    masts: str | Path | Masts | None = None,
+    progress: Progress | None = None,
+    block_rows: int | None = None,
+    keep_rows: bool | None = None,
+    sinks: Sequence[BlockSink] = (),
+    threads: int | None = None,
+) -> AnalysisResult:
+    """Analyse one track run.
+
+    Parameters
+    ----------
+    run_path : path or RunReader
+        Track-run Parquet (docs/data-format.md), or a reader already open on it (left open; its
+        config must name the same lasers).
+    config : Config or path to TOML
+    masts : path or Masts, optional
+        Mast table; events then name their span and statistics are also given per span.
+    progress : callable(stage, rows_done, rows_total), optional
+    block_rows : int, optional
+        Rows per streamed block (rounded up to a multiple of 8192); default: one block for runs
+        up to 2^20 rows, else 2^17.
+    keep_rows : bool, optional
+        Keep the per-row run and estimate in the result (default: when the run is one block).
+    sinks : sequence of BlockSink
+        Told every block, then the result (e.g. the results-file and recording writers); aborted
+        first when the analysis fails or is interrupted.
+    threads : int, optional
+        Blocks estimated concurrently (threads; numpy releases the GIL); default
+        :func:`default_threads`. The results do not depend on it.
+    """
+    say = progress or (lambda *_: None)
+    cfg = config if isinstance(config, Config) else load_config(config)
+    mast_table = masts if isinstance(masts, Masts) or masts is None else read_masts(masts)
+    with _reader(run_path, cfg) as reader:
+        n, fs = reader.n_rows, reader.fs_hz
+        plan = BlockPlan.for_run(n, fs, block_rows, keep_rows)
+        setup = ModelSetup.build(cfg)
+        tally, kept = RunTally(cfg, reader.header, mast_table), RowKeeper(plan.keep)
+        t_start = time.perf_counter()
+        context = AnalysisContext(cfg, setup.model, n, fs, reader.path, mast_table)
+        with EstimationAhead(cfg, setup.model, fs, threads) as ahead, SinkFeed(sinks, context) as feed:
+            for est in ahead.estimates(windows(reader.blocks(plan.block_rows), plan.overlap)):
+                block = cut_block(est, cfg)
+                tally.add(block, est, detect_block(block, cfg))
+                feed.add_block(block)
+                kept.add(block)
+                say("analysing", block.row_offset + block.run.n_samples, n)
+            step = estimation_step(time.perf_counter() - t_start, ahead.seconds, ahead.threads, plan,
+                                   tally.estimator.diagnostics())  # fmt: skip
+            source = Source(reader.path, reader.sha256, reader.metadata, reader.header)
+            result = kept.into(summarise(source, cfg, setup, tally, mast_table, [step]))
+            feed.close(result)
+    return result
+
+
+def _reader(run: str | Path | RunReader, cfg: Config) -> AbstractContextManager[RunReader]:
+    """Open ``run`` (closed after the analysis), or a reader given open (left open)."""
+    if not isinstance(run, RunReader):
+        return open_run(run, cfg)
+    if (run.config.sensors.laser, run.config.sensors.frame_laser) != (cfg.sensors.laser, cfg.sensors.frame_laser):
+        raise ValueError(f"{run.path}: the reader was opened with other laser columns than the analysis config")
+    return nullcontext(run)

@@ -1,0 +1,222 @@
+"""The pipeline's stages around the estimator: plan the blocks, read windows, cut estimates back
+to blocks, detect raw runs, hand blocks to the sinks, keep rows.
+
+Each stage is a function or a small class over the frozen values of
+:mod:`ocs_workbench.pipeline.types`; :func:`ocs_workbench.pipeline.analyze` chains them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..config import Config
+from ..detect.events import RawRun, detect_alarms_block, quality_runs_block
+from ..errors import OutputError
+from ..estimate.estimator import Estimate, check_identifiable
+from ..io.reader import STANDSTILL_KMH, Run, derived_speed_kmh
+from ..model.response import build_model, response_matrices
+from .types import AnalysisContext, AnalysisResult, Block, BlockSink, EstimatedWindow, Window
+
+#: Rows per block when streaming (a multiple of the spike detector's noise chunk).
+DEFAULT_BLOCK_ROWS = 1 << 17
+#: Runs up to this many rows are analysed in one block.
+ONE_BLOCK_ROWS = 1 << 20
+#: Overlap on each side, in seconds of the lowest band's filter memory (rounded up to 8192 rows).
+OVERLAP_S = 1.5
+#: Block sizes and overlaps are multiples of this many rows (the spike detector's noise chunk).
+CHUNK_ROWS = 8192
+
+
+@dataclass(frozen=True)
+class BlockPlan:
+    """How a run of ``n_rows`` is cut: ``block_rows`` per block, ``overlap`` rows of each
+    neighbour estimated with a block (0 for one block), ``keep`` the per-row results."""
+
+    n_rows: int
+    block_rows: int
+    overlap: int
+    keep: bool
+
+    @classmethod
+    def for_run(cls, n_rows: int, fs_hz: float, block_rows: int | None, keep_rows: bool | None) -> BlockPlan:
+        """One block up to :data:`ONE_BLOCK_ROWS` rows, else :data:`DEFAULT_BLOCK_ROWS`; a given
+        ``block_rows`` is rounded up to a multiple of :data:`CHUNK_ROWS`. Rows are kept by
+        default when the run is one block."""
+        if block_rows is None:
+            block_rows = n_rows if n_rows <= ONE_BLOCK_ROWS else DEFAULT_BLOCK_ROWS
+        block_rows = max(CHUNK_ROWS, math.ceil(block_rows / CHUNK_ROWS) * CHUNK_ROWS)
+        one = block_rows >= n_rows
+        overlap = 0 if one else min(block_rows, math.ceil(OVERLAP_S * fs_hz / CHUNK_ROWS) * CHUNK_ROWS)
+        return cls(n_rows, block_rows, overlap, one if keep_rows is None else keep_rows)
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    """The strip model of a config, checked identifiable, and its response matrices."""
+
+    model: Any
+    response: Any
+
+    @classmethod
+    def build(cls, cfg: Config) -> ModelSetup:
+        model = build_model(cfg)
+        check_identifiable(cfg, model)
+        return cls(model, response_matrices(model, cfg.sensors.laser_x_m))
+
+
+# --------------------------------------------------------------------------- read
+
+
+def concat_runs(parts: Sequence[Run]) -> Run:
+    """One Run from consecutive blocks (quality and provenance of the first)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return dataclasses.replace(
+        first, time_s=cat("time_s"), chainage_m=cat("chainage_m"), speed_kmh=cat("speed_kmh"),
+        laser_range_m=cat("laser_range_m"), frame_range_m=cat("frame_range_m"), extra={},
+    )  # fmt: skip
+
+
+def _rows(run: Run, start: int, stop: int | None = None) -> Run:
+    """Rows ``start:stop`` of a block (``row_offset`` moved with them; quality of the block)."""
+    sl = slice(start, stop)
+    return dataclasses.replace(
+        run, time_s=run.time_s[sl], chainage_m=run.chainage_m[sl], speed_kmh=run.speed_kmh[sl],
+        laser_range_m=run.laser_range_m[sl], frame_range_m=run.frame_range_m[sl], extra={},
+        row_offset=run.row_offset + start,
+    )  # fmt: skip
+
+
+def windows(blocks: Iterator[Run], overlap: int) -> Iterator[Window]:
+    """Each block with ``overlap`` rows of its neighbours on both sides (fewer at the ends)."""
+    prev: Run | None = None
+    cur = next(blocks, None)
+    nxt = next(blocks, None)
+    while cur is not None:
+        parts, start = [], 0
+        if prev is not None and overlap:
+            tail = _rows(prev, max(prev.n_samples - overlap, 0))
+            parts.append(tail)
+            start = tail.n_samples
+        parts.append(cur)
+        if nxt is not None and overlap:
+            parts.append(_rows(nxt, 0, overlap))
+        yield Window(concat_runs(parts), cur, start)
+        prev, cur, nxt = cur, nxt, next(blocks, None)
+
+
+# --------------------------------------------------------------------------- cut, detect
+
+
+def cut_block(est: EstimatedWindow, cfg: Config) -> Block:
+    """The estimate cut back to the window's own rows, with a derived speed taken over the whole
+    window (centred at the block's edges) and the moving rows (all, for a lab rig's fixed frame)."""
+    win = est.window
+    core, sl = win.core, win.core_rows
+    if core.speed_derived:
+        core = dataclasses.replace(core, speed_kmh=derived_speed_kmh(win.ext.time_s, win.ext.chainage_m)[sl])
+    if cfg.sensors.frame_mode == "fixed":
+        moving = np.ones(core.n_samples, bool)
+    else:
+        moving = core.speed_kmh >= STANDSTILL_KMH
+    return Block(core.row_offset, core, est.estimate.slice(sl), moving)
+
+
+def laser_columns(run: Run, cfg: Config) -> tuple[str, ...]:
+    """Strip-laser then frame-laser column names: the order of the per-column counts."""
+    return (*(run.laser_columns or tuple(las.column for las in cfg.sensors.laser)),
+            *(run.frame_columns or tuple(las.column for las in cfg.sensors.frame_laser)))  # fmt: skip
+
+
+def detect_block(block: Block, cfg: Config) -> list[RawRun]:
+    """The block's raw alarm runs, then its raw data-quality runs (strip and frame lasers)."""
+    e, r = block.estimate, block.run
+    raw = detect_alarms_block(
+        cfg, row_offset=r.row_offset, chainage_m=r.chainage_m, time_s=r.time_s, valid=e.valid,
+        contact_force_N=e.contact_force_N, force_raw_N=e.force_raw_N, contact_position_m=e.contact_position_m,
+        wire_height_m=e.wire_height_m, accel_max_m_s2=e.accel_max_m_s2,
+    )  # fmt: skip
+    raw += quality_runs_block(
+        row_offset=r.row_offset, chainage_m=r.chainage_m, time_s=r.time_s, laser_columns=list(laser_columns(r, cfg)),
+        dropout=np.concatenate([e.dropout_mask, np.isnan(r.frame_range_m)], axis=1),
+        spike=np.concatenate([e.spike_mask, e.frame_spike_mask], axis=1), valid=e.valid, standstill=~block.moving,
+    )  # fmt: skip
+    return raw
+
+
+# --------------------------------------------------------------------------- sinks, rows
+
+
+class SinkFeed:
+    """The sinks of one analysis, as a context: every block goes to each sink; when the analysis
+    fails or is interrupted, every sink is aborted (before anything else is cleaned up)."""
+
+    def __init__(self, sinks: Sequence[BlockSink], context: AnalysisContext) -> None:
+        self.sinks = tuple(sinks)
+        self.context = context
+
+    def add_block(self, block: Block) -> None:
+        for sink in self.sinks:
+            _deliver(sink.add_block, sink, block, self.context)
+
+    def close(self, result: AnalysisResult) -> None:
+        for sink in self.sinks:
+            _deliver(sink.close, sink, result)
+
+    def __enter__(self) -> SinkFeed:
+        return self
+
+    def __exit__(self, exc_type: object, *_: object) -> None:
+        if exc_type is not None:  # a second Ctrl-C while the pool drains must not leave files
+            for sink in self.sinks:
+                sink.abort()
+
+
+def _deliver(call, sink, *args) -> None:
+    """Call a sink; a failing write (disk full, permissions) is an OutputError naming the file."""
+    try:
+        call(*args)
+    except OSError as exc:
+        where = getattr(sink, "path", "output")
+        raise OutputError(f"{where}: cannot write ({getattr(exc, 'strerror', None) or exc})") from None
+
+
+class RowKeeper:
+    """Keeps every block's rows when ``keep`` (for :attr:`AnalysisResult.run` and ``estimate``)."""
+
+    def __init__(self, keep: bool) -> None:
+        self.keep = keep
+        self.blocks: list[Block] = []
+
+    def add(self, block: Block) -> None:
+        if self.keep:
+            self.blocks.append(block)
+
+    def into(self, result: AnalysisResult) -> AnalysisResult:
+        """``result`` with the kept rows (unchanged when none are kept)."""
+        if not self.keep or not self.blocks:
+            return result
+        parts = self.blocks
+        return dataclasses.replace(
+            result, run=concat_runs([b.run for b in parts]), estimate=concat_estimates([b.estimate for b in parts]),
+            moving=np.concatenate([b.moving for b in parts]),
+        )  # fmt: skip
+
+
+def concat_estimates(parts: Sequence[Estimate]) -> Estimate:
+    """One Estimate from consecutive blocks' (non-array fields of the first)."""
+    if len(parts) == 1:
+        return parts[0]
+    kw = {}
+    for f in dataclasses.fields(Estimate):
+        v = getattr(parts[0], f.name)
+        kw[f.name] = np.concatenate([getattr(p, f.name) for p in parts]) if isinstance(v, np.ndarray) else v
+    return Estimate(**kw)

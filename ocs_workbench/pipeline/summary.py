@@ -1,0 +1,158 @@
+"""Summarise: from what the pipeline accumulated to the run's events, statistics and summary
+(docs/data-format.md, ``<stem>.summary.json``): header and provenance, model, force statistics,
+sections and spans, event counts, thresholds, coverage. Pure: no files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+from collections import Counter
+from typing import Any
+
+from .. import __version__
+from ..config import Config
+from ..detect.events import (
+    ALARM_KINDS,
+    Event,
+    assign_spans,
+    finalize,
+    loss_rows,
+    rank,
+    time_gap_events,
+)
+from ..detect.sections import StatsAccumulator, force_statistics_from
+from ..io.masts import Masts
+from .accumulate import Coverage, RunTally
+from .stages import BlockPlan, ModelSetup
+from .types import AnalysisResult, Source
+
+__all__ = ["estimation_step", "low_coverage", "section_list", "span_list", "summarise", "versions"]
+
+
+def versions() -> dict[str, str]:
+    """Versions of this package, Python and the libraries the results depend on."""
+    import importlib.metadata as md
+
+    out = {"ocs_workbench": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "pyarrow", "pandas", "rerun-sdk", "typer"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def section_list(acc: StatsAccumulator, cfg: Config) -> list[dict[str, Any]]:
+    length = cfg.sections.length_m
+    return [{"section": k, "chainage_start_m": k * length, "chainage_end_m": (k + 1) * length, **acc.result(k, cfg)}
+            for k in sorted(acc.accs)]  # fmt: skip
+
+
+def span_list(acc: StatsAccumulator, cfg: Config, masts: Masts | None) -> list[dict[str, Any]]:
+    if masts is None:
+        return []
+    ids, ch = masts.ids, masts.chainage_m
+    return [{"span": f"{ids[k]}-{ids[k + 1]}", "chainage_start_m": float(ch[k]), "chainage_end_m": float(ch[k + 1]),
+             **acc.result(k, cfg)} for k in sorted(acc.accs)]  # fmt: skip
+
+
+def low_coverage(sections: list[dict[str, Any]], cfg: Config) -> list[Event]:
+    out = []
+    for sec in sections:
+        if sec["n_rows"] and sec["coverage_pct"] < cfg.limits.coverage_min_pct:
+            mid = 0.5 * (sec["chainage_start_m"] + sec["chainage_end_m"])
+            out.append(Event("low_coverage", sec["chainage_start_m"], sec["chainage_end_m"], mid, float("nan"),
+                             sec["coverage_pct"], "%", cfg.limits.coverage_min_pct, "warning",
+                             detail=f"section {sec['section']}"))  # fmt: skip
+    return out
+
+
+def estimation_step(seconds: float, estimate_seconds: float, threads: int, plan: BlockPlan,
+                    diagnostics: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """The provenance entry of the read–estimate–detect pass (``estimate_seconds``: summed over
+    the estimation threads)."""
+    return {"step": "estimate+detect", "seconds": round(seconds, 3), "estimate_seconds": round(estimate_seconds, 3),
+            "estimate_threads": threads, "block_rows": plan.block_rows, "overlap_rows": plan.overlap,
+            **diagnostics}  # fmt: skip
+
+
+def summarise(source: Source, cfg: Config, setup: ModelSetup, tally: RunTally, masts: Masts | None,
+              steps: list[dict[str, Any]]) -> AnalysisResult:  # fmt: skip
+    """Events (joined over the blocks, with time gaps and low coverage, named by span, ranked),
+    section and span statistics (contact losses added) and the summary."""
+    cov, stats = tally.coverage, tally.stats
+    events = finalize(tally.raw, cfg, 1.0 / source.header.fs_hz)
+    events += time_gap_events([(g[0], g[3]) for g in cov.gaps], {g[0]: g[1] for g in cov.gaps},
+                              {g[0]: g[2] for g in cov.gaps})  # fmt: skip
+    stats.add_losses(loss_rows(tally.raw, events), events)
+    sections = section_list(stats.sections, cfg)
+    spans = span_list(stats.spans, cfg, masts)
+    events += low_coverage(sections, cfg)
+    if masts is not None:
+        events = assign_spans(events, list(masts.ids), masts.chainage_m)
+    events = rank(events)
+    diag = tally.estimator.diagnostics()
+    out = {
+        "header": _header(source, cfg, masts),
+        "model": {
+            "kind": cfg.model.kind,
+            "frequencies_hz": [float(f) for f in setup.model.frequencies_hz[:6]],
+            "cond_D": setup.response.cond,
+            "force_noise_N_per_um": setup.response.noise_gain_N_per_um,
+        },
+        "estimator": diag,
+        "force": {"band_hz": [0.0, diag.get("stats_band_hz")], **force_statistics_from(stats.whole, 0)},
+        "sections": sections,
+        "spans": spans,
+        "event_counts": {
+            "by_kind": dict(Counter(ev.kind for ev in events)),
+            "by_severity": dict(Counter(ev.severity for ev in events)),
+            "alarms": sum(ev.kind in ALARM_KINDS for ev in events),
+        },
+        "thresholds": {
+            "detection": dataclasses.asdict(cfg.detection),
+            "limits": dataclasses.asdict(cfg.limits),
+            "accel_filter": f"{diag.get('filter')}, low-pass {diag.get('accel_band_hz')} Hz",
+            "force_filter": f"{diag.get('filter')}, low-pass {diag.get('force_band_hz')} Hz",
+        },
+        "coverage": _coverage(cov, cfg, source.header.n_rows),
+        "provenance": steps,
+    }
+    return AnalysisResult(cfg, events, sections, spans, out, masts)
+
+
+def _header(source: Source, cfg: Config, masts: Masts | None) -> dict[str, Any]:
+    h = source.header
+    return {
+        "input": source.path,
+        "input_sha256": source.sha256,
+        "rows": h.n_rows,
+        "fs_hz": h.fs_hz,
+        "direction": 1 if h.chainage_last_m >= h.chainage_first_m else -1,
+        "chainage_start_m": h.chainage_first_m,
+        "chainage_end_m": h.chainage_last_m,
+        "metadata": {f"ocsw.{k}": v for k, v in source.metadata.items()},
+        "config_path": cfg.source,
+        "config": cfg.to_dict(),
+        "software": versions(),
+        "masts": masts.path if masts else None,
+    }
+
+
+def _coverage(cov: Coverage, cfg: Config, n: int) -> dict[str, Any]:
+    columns = (*(las.column for las in cfg.sensors.laser), *(las.column for las in cfg.sensors.frame_laser))
+    return {
+        "rows": n,
+        "valid_pct": 100.0 * cov.valid / n,
+        "used_for_statistics_pct": 100.0 * cov.moving / n,
+        "unusable_rows_by_reason": {
+            "too_few_lasers_or_frame": n - cov.solved,
+            "filter_margin_of_unusable": cov.solved - cov.valid,
+            "standstill": cov.standstill,
+        },
+        "laser_dropout_samples": dict(zip(columns, cov.dropouts, strict=False)),
+        "laser_spikes_removed": dict(zip(columns, cov.spikes, strict=False)),
+        "time_gaps": cov.time_gaps,
+        "implausible_samples": dict(cov.implausible),
+    }
