@@ -3,7 +3,8 @@
 Public API (nothing heavy is imported at package import):
 
 - :func:`load_config` — read and validate a TOML config.
-- :func:`read_run` — read and validate a track-run Parquet file.
+- :func:`read_run` — read and validate a track-run Parquet file; :func:`open_run` — open it once
+  as a :class:`~ocs_workbench.io.reader.RunReader` (header, hash, blocks), e.g. for :func:`analyze`.
 - :func:`analyze` — analyse one run: returns an :class:`~ocs_workbench.pipeline.AnalysisResult`
   with the same content as the output files (write them with
   :func:`ocs_workbench.sinks.outputs.write_outputs`).
@@ -22,7 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "analyze", "load_config", "read_run"]
+__all__ = ["__version__", "analyze", "load_config", "open_run", "read_run"]
 
 
 def __getattr__(name: str) -> Any:
@@ -30,10 +31,10 @@ def __getattr__(name: str) -> Any:
         from .config import load_config
 
         return load_config
-    if name == "read_run":
-        from .io.reader import read_run
+    if name in ("read_run", "open_run"):
+        from .io import reader
 
-        return read_run
+        return getattr(reader, name)
     if name == "analyze":
         from .pipeline import analyze
 

@@ -16,8 +16,11 @@ from ocs_workbench.errors import InputDataError, SchemaError
 from ocs_workbench.io.reader import (
     Run,
     RunQuality,
+    RunReader,
     inspect_schema,
     iter_run_blocks,
+    open_run,
+    peek_run,
     read_run,
     write_run,
 )
@@ -486,6 +489,46 @@ def test_blocks_schema_checked_eagerly(tmp_path, paper_config):
     path = write_run(tmp_path / "eager.parquet", cols)
     with pytest.raises(SchemaError, match="missing laser column 'laser_3_mm'"):
         iter_run_blocks(path, paper_config)
+
+
+# --------------------------------------------------------------------------- one reader per file
+
+
+def test_reader_opens_the_file_once(tmp_path, default_config, monkeypatch):
+    """Schema, header, hash, whole run and blocks: all from one open of the file."""
+    cols = columns(default_config, n=5003, start_m=250.0, direction=-1)
+    path = write_run(tmp_path / "once.parquet", cols, metadata={"run_id": "o"}, row_group_rows=777)
+    opened = []
+    real_open = open
+    monkeypatch.setattr("builtins.open", lambda f, *a, **k: opened.append(str(f)) or real_open(f, *a, **k))
+    with open_run(path, default_config) as reader:
+        header = reader.header
+        whole = reader.read()
+        blocks = list(reader.blocks(1000))
+        digest = reader.sha256
+    assert opened.count(str(path)) == 1
+    monkeypatch.undo()
+    assert (header.n_rows, header.chainage_first_m, header.chainage_last_m) == (5003, 250.0, cols["chainage_m"][-1])
+    assert header.fs_hz == pytest.approx(FS, rel=1e-9)
+    assert reader.direction == -1 and reader.metadata == {"run_id": "o"}
+    assert digest == hashlib.sha256(path.read_bytes()).hexdigest() == whole.sha256
+    assert [b.row_offset for b in blocks] == [0, 1000, 2000, 3000, 4000, 5000]
+    np.testing.assert_array_equal(np.concatenate([b.laser_range_m for b in blocks]), whole.laser_range_m)
+    np.testing.assert_array_equal(np.concatenate([b.chainage_m for b in blocks]), whole.chainage_m)
+    assert peek_run(path, default_config) == header
+
+
+def test_reader_closes_its_file_on_a_bad_schema(tmp_path, paper_config, monkeypatch):
+    cols = columns(paper_config, n=20)
+    cols.pop("laser_2_mm")
+    path = write_run(tmp_path / "bad.parquet", cols)
+    handles = []
+    real_open = open
+    monkeypatch.setattr("builtins.open", lambda f, *a, **k: handles.append(real_open(f, *a, **k)) or handles[-1])
+    with pytest.raises(SchemaError, match="missing laser column 'laser_2_mm'"):
+        RunReader(path, paper_config)
+    monkeypatch.undo()
+    assert handles and all(h.closed for h in handles)
 
 
 def test_run_shape_check(paper_config):

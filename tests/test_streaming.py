@@ -5,9 +5,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from ocs_workbench.config import load_config
+from ocs_workbench.io.reader import open_run
 from ocs_workbench.pipeline import analyze
 from ocs_workbench.simulate import write_simulation
 
@@ -84,3 +87,61 @@ def test_estimation_threads_do_not_change_results(run):
     for name in a:
         np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]), err_msg=name)
     assert [(e.kind, e.row_peak) for e in one.events] == [(e.kind, e.row_peak) for e in two.events]
+
+
+#: The estimator's diagnostics that count rows or samples: a streamed run must count the same.
+COUNTED = ("spikes_removed", "frame_spikes_removed", "samples_bridged", "samples_missing", "time_gaps",
+           "rows_solved_pct", "rows_valid_pct")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def first_block_dirt(tmp_path_factory):
+    """A clean run with strip-laser spikes only in its first block and a time gap in its second."""
+    cfg = load_config("configs/default.toml")
+    d = tmp_path_factory.mktemp("dirt")
+    paths = write_simulation(d / "clean.parquet", cfg, length_m=400, speed_kmh=160, fs_hz=FS, seed=5,
+                             hard_spots=[], contact_losses=[], dropouts=False, spikes=False)  # fmt: skip
+    table = pq.read_table(paths["run"])
+    spikes = np.array([1000, 4000, 9000, 12000])
+    i = table.schema.get_field_index("laser_2_mm")
+    laser = table.column(i).to_numpy().copy()
+    laser[spikes] += 8.0  # mm: far above the 1 mm spike threshold
+    t = table.column("time_s").to_numpy().copy()
+    t[BLOCK + 5000 :] += 0.01  # a 10 ms gap in the second block
+    table = table.set_column(i, table.schema.field(i), pa.array(laser, table.column(i).type))
+    j = table.schema.get_field_index("time_s")
+    table = table.set_column(j, table.schema.field(j), pa.array(t))
+    pq.write_table(table, d / "dirt.parquet")
+    return cfg, d / "dirt.parquet", len(spikes)
+
+
+def test_streamed_estimator_diagnostics_cover_every_block(first_block_dirt):
+    """The summary's estimator entry sums all blocks (it used to be the last block's)."""
+    cfg, path, n_spikes = first_block_dirt
+    whole = analyze(path, cfg)
+    streamed = analyze(path, cfg, block_rows=BLOCK, keep_rows=False)
+    assert streamed.summary["provenance"][0]["block_rows"] == BLOCK
+    assert streamed.summary["header"]["rows"] > 2 * BLOCK  # three blocks: spikes in the first only
+    one, many = whole.summary["estimator"], streamed.summary["estimator"]
+    assert one["spikes_removed"] == n_spikes and one["time_gaps"] == 1
+    assert one["rows_valid_pct"] < 100.0  # the gap's filter margins
+    for key in COUNTED:
+        assert many[key] == pytest.approx(one[key], rel=1e-12, abs=0), key
+    assert many["residual_rms_um_median"] == pytest.approx(one["residual_rms_um_median"], rel=0.006)
+    assert streamed.summary["provenance"][0]["spikes_removed"] == n_spikes
+    assert streamed.summary["coverage"]["laser_spikes_removed"]["laser_2_mm"] == n_spikes
+
+
+def test_analyze_takes_an_open_reader(run):
+    """A reader opened by the caller: the same result as from the path, and still open after."""
+    cfg, paths = run
+    from_path = analyze(paths["run"], cfg, block_rows=BLOCK, keep_rows=False)
+    with open_run(paths["run"], cfg) as reader:
+        from_reader = analyze(reader, cfg, block_rows=BLOCK, keep_rows=False)
+        assert reader.read().n_samples == from_reader.summary["header"]["rows"]
+    assert [repr(e) for e in from_reader.events] == [repr(e) for e in from_path.events]
+    assert from_reader.sections == from_path.sections
+    assert from_reader.summary["header"]["input_sha256"] == from_path.summary["header"]["input_sha256"]
+    other = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, frame_laser=()))
+    with open_run(paths["run"], other) as reader, pytest.raises(ValueError, match="other laser columns"):
+        analyze(reader, cfg)

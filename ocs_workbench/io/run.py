@@ -1,4 +1,4 @@
-"""The data objects of a track run (docs/data-format.md) and the contract's constants.
+"""The data objects of a track run (docs/data-format.md) and the data format's constants.
 
 :class:`Run` (a run, or one block of it, in SI units), :class:`RunQuality` (data-quality findings,
 never errors) and :class:`RunHeader` (what a streamed analysis needs before its first block).
@@ -43,7 +43,7 @@ MAX_LISTED = 100
 
 #: Columns every run file has.
 REQUIRED_COLUMNS = ("time_s", "chainage_m")
-#: The ``unit`` field metadata the contract gives the scalar columns (lasers: ``mm``).
+#: The ``unit`` field metadata docs/data-format.md gives the scalar columns (lasers: ``mm``).
 COLUMN_UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
 
 

@@ -22,7 +22,7 @@ __all__ = ["check_schema", "inspect_schema", "open_parquet", "short_message"]
 
 
 def inspect_schema(path: str | os.PathLike[str], config: Config, *, columns_extra: Sequence[str] = ()) -> pa.Schema:
-    """Check a run's schema against the contract and the config, from the file footer only.
+    """Check a run's schema against docs/data-format.md and the config, from the file footer only.
 
     Parameters
     ----------
@@ -45,7 +45,7 @@ def inspect_schema(path: str | os.PathLike[str], config: Config, *, columns_extr
     SchemaError
         Every schema problem found, in one message: a missing required, laser or frame column
         (with the nearest unclaimed column suggested), a non-numeric column, a ``unit`` field
-        metadata value that disagrees with the contract.
+        metadata value that disagrees with docs/data-format.md.
     """
     fh, pf = open_parquet(path)
     try:
