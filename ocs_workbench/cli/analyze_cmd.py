@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ..detect.events import SEVERITIES
+from ..detect.kinds import SEVERITIES
 from .common import cli_errors, info, progress_bar
 
 FAIL_LEVELS = ("never", *SEVERITIES)

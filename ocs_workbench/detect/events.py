@@ -15,11 +15,13 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..config import Config
+from ..rows import true_runs
+from .kinds import ALARM_KINDS, KINDS, SEVERITIES, exceedance, kind, tier
 
-#: Severity tiers, lowest first. ``info`` is data quality, never an alarm.
-SEVERITIES = ("info", "warning", "alarm", "critical")
-ALARM_KINDS = ("hard_spot", "contact_loss", "force_high", "stagger_high", "height_low", "height_high")
-QUALITY_GAP_M = {"sensor_spike": 10.0}  # data-quality kinds merged over this gap (others: contiguous only)
+__all__ = [
+    "ALARM_KINDS", "SEVERITIES", "Event", "RawRun", "alarm_peaks", "assign_spans", "block_runs", "detect_alarms_block",
+    "finalize", "loss_rows", "quality_runs_block", "rank", "severity_rank", "time_gap_events",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -77,22 +79,6 @@ def severity_rank(severity: str) -> int:
     return SEVERITIES.index(severity)
 
 
-def _tier(ratio: float) -> str:
-    """Severity from how far a peak exceeds its threshold (ratio ≥ 1)."""
-    if ratio >= 1.5:
-        return "critical"
-    if ratio >= 1.1:
-        return "alarm"
-    return "warning"
-
-
-def runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (exclusive) of the True runs of a 1-D bool mask."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    d = np.diff(m.astype(np.int8))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
 def block_runs(
     kind: str,
     hit: np.ndarray,
@@ -108,7 +94,7 @@ def block_runs(
 ) -> list[RawRun]:
     """Raw runs of ``hit`` in one block; the peak is where ``key`` is largest (``values`` kept)."""
     out = []
-    starts, ends = runs(hit)
+    starts, ends = true_runs(hit)
     for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
         k = s + int(np.argmax(np.where(hit[s:e], key[s:e], -np.inf)))
         out.append(
@@ -132,39 +118,34 @@ def detect_alarms_block(
     wire_height_m: np.ndarray,
     accel_max_m_s2: np.ndarray,
 ) -> list[RawRun]:
-    """Raw runs of every alarm detector of ``[detection]`` on one block."""
+    """Raw runs of every alarm kind of :data:`~.kinds.KINDS` on one block, against its
+    ``[detection]`` thresholds; the signals are the estimate's, shape (n,), SI units."""
     det = cfg.detection
+    signals = {"contact_force_N": contact_force_N, "force_raw_N": force_raw_N, "wire_height_m": wire_height_m,
+               "contact_position_m": contact_position_m, "accel_max_m_s2": accel_max_m_s2}  # fmt: skip
     common = {"chainage_m": chainage_m, "time_s": time_s, "row_offset": row_offset}
     out: list[RawRun] = []
-
-    def over(kind: str, x: np.ndarray, thr: float, unit: str, values: np.ndarray | None = None) -> None:
+    for k in (KINDS[name] for name in ALARM_KINDS):
+        x = signals[k.signal]
+        level = float(getattr(det, k.trigger_key))
         with np.errstate(invalid="ignore"):
-            hit = valid & np.isfinite(x) & (x > thr)
-        out.extend(block_runs(kind, hit, x, x if values is None else values, unit=unit, threshold=thr, **common))
-
-    over("hard_spot", accel_max_m_s2, det.hard_spot_accel_m_s2, "m/s^2")
-    over("force_high", contact_force_N, det.force_high_N, "N")
-    over("stagger_high", np.abs(contact_position_m), det.stagger_max_m, "m", contact_position_m)
-    over("height_high", wire_height_m, det.height_max_m, "m")
-    with np.errstate(invalid="ignore"):
-        low = valid & np.isfinite(wire_height_m) & (wire_height_m < det.height_min_m)
-        loss = valid & np.isfinite(force_raw_N) & (force_raw_N <= det.contact_loss_force_N)
-    out.extend(
-        block_runs("height_low", low, -wire_height_m, wire_height_m, unit="m", threshold=det.height_min_m, **common)
-    )
-    out.extend(
-        block_runs(
-            "contact_loss",
-            loss,
-            -force_raw_N,
-            force_raw_N,
-            unit="s",
-            threshold=det.contact_loss_min_s,
-            detail=f"force <= {det.contact_loss_force_N:g} N",
-            **common,
-        )
-    )
+            if k.bad == "above":
+                key = np.abs(x) if k.magnitude else x
+                hit = valid & np.isfinite(key) & (key > level)
+            else:
+                key = -x
+                hit = valid & np.isfinite(x) & ((x <= level) if k.bad == "at_or_below" else (x < level))
+        detail = k.detail.format(level=level)
+        threshold = float(getattr(det, k.threshold_key))
+        out.extend(block_runs(k.name, hit, key, x, unit=k.unit, threshold=threshold, detail=detail, **common))
     return out
+
+
+def alarm_peaks(raw: Sequence[RawRun]) -> list[tuple[float, float]]:
+    """(time_s, exceedance ratio) of every alarm run's peak, in time order: the rows that may
+    become an alarm's peak once the run is complete (the recording keeps full rate around them)."""
+    return sorted((r.peak_t, exceedance(kind(r.kind), r.peak_key, r.peak_value, r.threshold))
+                  for r in raw if r.kind in ALARM_KINDS)  # fmt: skip
 
 
 def quality_runs_block(
@@ -183,10 +164,16 @@ def quality_runs_block(
     zero = np.zeros(len(time_s))
     out: list[RawRun] = []
     for j, col in enumerate(laser_columns):
-        out.extend(block_runs("sensor_dropout", dropout[:, j], zero, zero, unit="s", detail=col, **common))
-        out.extend(block_runs("sensor_spike", spike[:, j], zero, zero, unit="samples", detail=col, **common))
-    out.extend(block_runs("estimate_invalid", ~valid, zero, zero, unit="s", **common))
-    out.extend(block_runs("standstill", standstill, zero, zero, unit="s", **common))
+        out.extend(
+            block_runs(
+                "sensor_dropout", dropout[:, j], zero, zero, unit=KINDS["sensor_dropout"].unit, detail=col, **common
+            )
+        )
+        out.extend(
+            block_runs("sensor_spike", spike[:, j], zero, zero, unit=KINDS["sensor_spike"].unit, detail=col, **common)
+        )
+    out.extend(block_runs("estimate_invalid", ~valid, zero, zero, unit=KINDS["estimate_invalid"].unit, **common))
+    out.extend(block_runs("standstill", standstill, zero, zero, unit=KINDS["standstill"].unit, **common))
     return out
 
 
@@ -205,7 +192,7 @@ def time_gap_events(
                 c,
                 t,
                 float(gap),
-                "s",
+                KINDS["time_gap"].unit,
                 0.0,
                 "info",
                 time_start_s=t - float(gap),
@@ -242,27 +229,24 @@ def finalize(raw: list[RawRun], cfg: Config, dt_s: float) -> list[Event]:
     for r in raw:
         groups.setdefault((r.kind, r.detail), []).append(r)
     events: list[Event] = []
-    for (kind, _detail), group in groups.items():
-        gap = det.merge_gap_m if kind in ALARM_KINDS and kind != "contact_loss" else QUALITY_GAP_M.get(kind, 0.0)
-        for r in _join(group, gap):
+    for (name, _detail), group in groups.items():
+        k = kind(name)
+        for r in _join(group, k.merge_gap_m(det)):
             duration = r.t_end - r.t_start + dt_s
             value, unit, threshold, severity, detail = r.peak_value, r.unit, r.threshold, "info", r.detail
-            if kind == "contact_loss":
-                if duration + 1e-12 < det.contact_loss_min_s:
-                    continue
+            if k.value == "duration":
                 value = duration
-                severity = "warning" if duration < 0.010 else "alarm" if duration < 0.050 else "critical"
-                detail = f"{r.detail} for {duration * 1000:.1f} ms"
-            elif kind in ("height_low",):
-                severity = _tier(threshold / value if value > 0 else 2.0)
-            elif kind in ALARM_KINDS:
-                severity = _tier(abs(r.peak_key) / threshold if threshold > 0 else 2.0)
-            elif kind == "sensor_spike":
+            elif k.value == "count":
                 value = float(r.count)
-            else:  # dropouts, invalid rows, standstill: their duration
-                value = duration
+            if k.alarm and k.value == "duration":
+                if duration + 1e-12 < threshold:
+                    continue
+                severity = tier(duration, k.tiers)
+                detail = f"{r.detail} for {duration * 1000:.1f} ms"
+            elif k.alarm:
+                severity = tier(exceedance(k, r.peak_key, r.peak_value, threshold), k.tiers)
             events.append(
-                Event(kind, min(r.c_start, r.c_end), max(r.c_start, r.c_end), r.peak_c, r.peak_t, value, unit,
+                Event(name, min(r.c_start, r.c_end), max(r.c_start, r.c_end), r.peak_c, r.peak_t, value, unit,
                       threshold, severity, time_start_s=r.t_start, time_end_s=r.t_end, detail=detail,
                       row_peak=r.peak_row)
             )  # fmt: skip

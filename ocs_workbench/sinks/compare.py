@@ -51,11 +51,11 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..detect.kinds import BELOW_KINDS
 from ..errors import InputDataError, UsageError
 from .compare_align import Alignment, _profile, align, compare_events
 from .compare_output import comparison_json, format_table, junit_threshold, junit_xml, write_junit
 from .compare_rules import (
-    BELOW_KINDS,
     DEFAULT_TOLERANCES,
     EXTREME_SE_RATIO,
     FAIL_LEVELS,

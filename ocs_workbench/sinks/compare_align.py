@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from ..detect.events import ALARM_KINDS, SEVERITIES
-from .compare_rules import BELOW_KINDS, PROFILE_BIN_M, _note, level_index
+from ..detect.kinds import ALARM_KINDS, BELOW_KINDS, SEVERITIES
+from .compare_rules import PROFILE_BIN_M, _note, level_index
 from .report_data import AnalysedRun, scan_results
 
 # --------------------------------------------------------------------------- alignment

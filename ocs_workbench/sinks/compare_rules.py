@@ -14,8 +14,6 @@ from .report_data import STATISTICS
 
 LEVELS = ("ok", "info", "warning", "regression", "critical")
 FAIL_LEVELS = ("never", "info", "warning", "regression", "critical")
-#: Event kinds whose peak is a minimum (worse = further below the threshold).
-BELOW_KINDS = ("height_low",)
 #: Section/span check that belongs to each statistic (``checks`` in the summary).
 STAT_CHECK = {
     "mean_N": "mean_force",

@@ -65,7 +65,8 @@ import pyarrow as pa
 import rerun as rr
 
 from ..config import Config
-from ..detect.events import ALARM_KINDS, Event
+from ..detect.events import Event
+from ..detect.kinds import ALARM_KINDS
 from ..io.atomic import atomic_path
 from ..io.masts import Masts
 from ..model.response import build_model

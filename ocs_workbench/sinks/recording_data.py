@@ -35,6 +35,7 @@ import numpy as np
 
 from ..config import Config
 from ..detect.events import Event
+from ..detect.kinds import KINDS, kind
 from ..estimate.estimator import fitted_shape
 
 __all__ = [
@@ -391,11 +392,8 @@ def strip_frames(
 
 #: Text-log level of each event severity.
 LEVELS = {"critical": "CRITICAL", "alarm": "ERROR", "warning": "WARN", "info": "INFO"}
-#: The series plot each alarm kind is marked on.
-MARKER_PLOT = {
-    "force_high": "force", "contact_loss": "force", "hard_spot": "accel", "stagger_high": "stagger",
-    "height_low": "height", "height_high": "height",
-}  # fmt: skip
+#: The series plot each alarm kind is marked on (``plot`` of :data:`~ocs_workbench.detect.kinds.KINDS`).
+MARKER_PLOT = {name: k.plot for name, k in KINDS.items() if k.plot}
 
 
 @dataclass(frozen=True)
@@ -485,7 +483,7 @@ def event_text(ev: Event) -> str:
 
 
 def marker_value(ev: Event, cfg: Config) -> float:
-    """Height of an alarm's marker on its series: its peak, or the loss threshold for contact loss."""
-    if ev.kind == "contact_loss":
-        return float(cfg.detection.contact_loss_force_N)
-    return float(ev.peak_value)
+    """Height of an alarm's marker on its series: its peak, or the kind's ``marker_key`` level
+    (contact loss: the loss force)."""
+    key = kind(ev.kind).marker_key
+    return float(getattr(cfg.detection, key)) if key else float(ev.peak_value)

@@ -1,8 +1,8 @@
 """Full rate around alarms, for a streamed analysis (pure numpy).
 
 Alarms are final only when the run is complete, so while the blocks pass, the rows around every
-*candidate* peak (a valid row past a ``[detection]`` threshold, the extreme of its run: the row
-:mod:`~ocs_workbench.detect.events` names as the peak) are kept in a :class:`WindowBuffer`. When the
+*candidate* peak (the peak of an alarm run the block's own detector,
+:func:`~ocs_workbench.detect.events.detect_alarms_block`, finds) are kept in a :class:`WindowBuffer`. When the
 ranked events arrive, the windows of the alarms are taken from it within a row budget.
 """
 
@@ -17,44 +17,29 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..config import Config
-from ..detect.events import ALARM_KINDS, Event
+from ..detect.events import Event, alarm_peaks, detect_alarms_block
+from ..detect.kinds import ALARM_KINDS
 from .recording_data import BLOCK_FIELDS, RecordingBlock
 
 __all__ = ["SERIES_WINDOW_FIELDS", "SHAPE_WINDOW_FIELDS", "WindowBuffer", "WindowRows", "candidate_peaks"]
 
 
 def candidate_peaks(block: RecordingBlock, cfg: Config) -> list[tuple[float, float]]:
-    """Rows that may become an alarm's peak: for every run of consecutive valid rows past a
-    ``[detection]`` threshold, its extreme (the row :mod:`~ocs_workbench.detect.events` would
-    name as the peak).
+    """Rows that may become an alarm's peak: the peaks of this block's alarm runs, as
+    :func:`~ocs_workbench.detect.events.detect_alarms_block` finds them (the same detector).
 
     Returns
     -------
     list of (time_s, ratio)
         Peak time (s) and how far past the threshold (≥ 1; contact loss: 2), in time order.
     """
-    det = cfg.detection
-    ok = block.valid
-    accel, force, stagger = block.accel_max_m_s2, block.contact_force_N, np.abs(block.contact_position_m)
-    height, raw = block.wire_height_m, block.force_raw_N
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # (key whose max is the peak, rows past the threshold, exceedance ratio of the key)
-        tests = [
-            (accel, accel > det.hard_spot_accel_m_s2, lambda v: v / det.hard_spot_accel_m_s2),
-            (force, force > det.force_high_N, lambda v: v / det.force_high_N),
-            (stagger, stagger > det.stagger_max_m, lambda v: v / det.stagger_max_m),
-            (height, height > det.height_max_m, lambda v: v / det.height_max_m),
-            (-height, height < det.height_min_m, lambda v: det.height_min_m / max(-v, 1e-9)),
-            (-raw, raw <= det.contact_loss_force_N, lambda v: 2.0),
-        ]
-    out = []
-    for key, hit, ratio in tests:
-        mask = np.concatenate([[False], ok & hit, [False]])
-        edges = np.flatnonzero(np.diff(mask.astype(np.int8)))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            i = a + int(np.argmax(key[a:b]))
-            out.append((float(block.time_s[i]), float(ratio(key[i]))))
-    return sorted(out)
+    raw = detect_alarms_block(
+        cfg, row_offset=0, chainage_m=block.chainage_m, time_s=block.time_s, valid=block.valid,
+        contact_force_N=block.contact_force_N, force_raw_N=block.force_raw_N,
+        contact_position_m=block.contact_position_m, wire_height_m=block.wire_height_m,
+        accel_max_m_s2=block.accel_max_m_s2,
+    )  # fmt: skip
+    return alarm_peaks(raw)
 
 
 #: What each buffer keeps of a row: the series windows only the wide-band force and the

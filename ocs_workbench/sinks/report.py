@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..detect.events import ALARM_KINDS
+from ..detect.kinds import ALARM_KINDS
 from ..errors import UsageError
 from ..io.atomic import atomic_path, ensure_out_dir
 from .files import jsonable

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from ..detect.events import SEVERITIES
+from ..detect.kinds import SEVERITIES
 from ..errors import InputDataError
 from .files import EVENT_COLUMNS
 

@@ -17,16 +17,11 @@ from html import escape
 
 import numpy as np
 
+from ..detect.kinds import KINDS
+
 #: Colours per run (colour-blind safe, Okabe–Ito), then per event kind.
 RUN_COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442")
-KIND_STYLE = {
-    "hard_spot": ("#C00000", "triangle"),
-    "contact_loss": ("#0050C0", "bar"),
-    "force_high": ("#E07000", "diamond"),
-    "stagger_high": ("#7030A0", "diamond"),
-    "height_low": ("#008060", "diamond"),
-    "height_high": ("#008060", "diamond"),
-}
+KIND_STYLE = {name: (k.colour, k.shape) for name, k in KINDS.items() if k.alarm}
 QUALITY_COLOUR = "#999999"
 
 
