@@ -29,8 +29,8 @@ from ocs_workbench.config import load_config
 from ocs_workbench.data import default_config_path
 from ocs_workbench.detect.events import ALARM_KINDS
 from ocs_workbench.pipeline import analyze
+from ocs_workbench.recording import write_recording
 from ocs_workbench.simulate import write_simulation
-from ocs_workbench.sinks.recording import write_recording
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,7 +37,7 @@ if mode == "read":
         rows += pf.read_row_group(i).num_rows
 else:
     from ocs_workbench.config import load_config
-    from ocs_workbench.sinks.outputs import analyze_to_outputs
+    from ocs_workbench.services import analyze_to_outputs
     cfg = load_config("configs/default.toml")
     result, _ = analyze_to_outputs(path, cfg, out, recording=(mode == "analyze+rrd"))
     rows = result.summary["header"]["rows"]

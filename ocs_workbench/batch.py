@@ -41,7 +41,7 @@ def analyze_one(run: str, config: str | None, out_dir: str, masts: str | None, r
     ``threads``: estimation threads of this run (1 when runs are already analysed in parallel)."""
     from .config import load_config
     from .data import default_config_path
-    from .sinks.outputs import analyze_to_outputs
+    from .services import analyze_to_outputs
 
     t0 = time.perf_counter()
     try:

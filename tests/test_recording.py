@@ -20,13 +20,14 @@ from ocs_workbench.config import load_config
 from ocs_workbench.detect.events import ALARM_KINDS, Event
 from ocs_workbench.errors import EXIT_INPUT, InputDataError, OutputError
 from ocs_workbench.pipeline import analyze
+from ocs_workbench.recording import RecordingOptions, write_recording
+from ocs_workbench.recording import windows as recording_windows
+from ocs_workbench.recording import writer as recording_module
+from ocs_workbench.recording.data import RecordingBlock
+from ocs_workbench.recording.windows import SERIES_WINDOW_FIELDS, WindowBuffer, candidate_peaks
+from ocs_workbench.services import analyze_to_outputs
 from ocs_workbench.simulate import simulate_run
-from ocs_workbench.sinks import recording as recording_module
-from ocs_workbench.sinks import recording_windows
-from ocs_workbench.sinks.outputs import analyze_to_outputs, write_outputs
-from ocs_workbench.sinks.recording import RecordingOptions, write_recording
-from ocs_workbench.sinks.recording_data import RecordingBlock
-from ocs_workbench.sinks.recording_windows import SERIES_WINDOW_FIELDS, WindowBuffer, candidate_peaks
+from ocs_workbench.sinks.outputs import write_outputs
 
 RERUN = str(Path(sys.executable).parent / "rerun")
 HARD_SPOT = (150.0, 600.0, 0.006)
@@ -331,7 +332,7 @@ def test_window_buffer_keeps_only_its_fields_and_selects_by_rank(tmp_path, spill
 
 def test_window_buffer_spill_file_is_compacted(tmp_path, monkeypatch):
     """Dropped windows leave dead rows in the spill file; compacted, it selects as in memory."""
-    monkeypatch.setattr(recording_windows._PartStore, "COMPACT_MIN_BYTES", 0)
+    monkeypatch.setattr(recording_windows.PartStore, "COMPACT_MIN_BYTES", 0)
     rng = np.random.default_rng(3)
     blocks = [_rows(i * 2.0, 2000, seed=i) for i in range(6)]
     bufs = [WindowBuffer(0.1, 1000, SERIES_WINDOW_FIELDS, d) for d in (None, tmp_path)]

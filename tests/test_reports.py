@@ -27,13 +27,13 @@ from typer.testing import CliRunner
 
 from ocs_workbench.cli.compare_cmd import compare
 from ocs_workbench.cli.report_cmd import report
+from ocs_workbench.compare import LEVELS, compare_files
 from ocs_workbench.config import load_config
 from ocs_workbench.detect.events import SEVERITIES
 from ocs_workbench.pipeline import analyze
+from ocs_workbench.report import Binned
 from ocs_workbench.simulate import ForceModel, simulate_run
-from ocs_workbench.sinks.compare import LEVELS, compare_files
 from ocs_workbench.sinks.outputs import write_outputs
-from ocs_workbench.sinks.report import Binned
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 LENGTH_M, SPEED_KMH, LINE_SEED = 800.0, 160.0, 7

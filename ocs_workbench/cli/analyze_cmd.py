@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ..detect.kinds import SEVERITIES
+from ..detect.kinds import ALARM_KINDS, SEVERITIES
 from .common import cli_errors, info, progress_bar
 
 FAIL_LEVELS = ("never", *SEVERITIES)
@@ -31,7 +31,7 @@ def analyze(
     <stem>.rrd, <stem>.results.parquet, <stem>.events.csv and <stem>.summary.json into OUT_DIR."""
     with cli_errors():
         result, paths = run_analysis(run, config, out_dir, masts, fail_on, recording=not no_recording, threads=threads)
-    _report(result, paths, as_json)
+    print_analysis(result, paths, as_json)
     raise typer.Exit(result.exit_code(fail_on))
 
 
@@ -41,7 +41,7 @@ def run_analysis(run, config, out_dir, masts, fail_on, *, recording=True, stem=N
     from ..data import default_config_path
     from ..errors import UsageError
     from ..errors import suggest as _suggest
-    from ..sinks.outputs import analyze_to_outputs
+    from ..services import analyze_to_outputs
 
     if fail_on not in FAIL_LEVELS:
         raise UsageError(
@@ -53,8 +53,9 @@ def run_analysis(run, config, out_dir, masts, fail_on, *, recording=True, stem=N
     )
 
 
-def _report(result, paths, as_json: bool) -> None:
-    from ..sinks.files import jsonable
+def print_analysis(result, paths, as_json: bool) -> None:
+    """Print the summary of an analysed run (JSON with ``as_json``) and the files written."""
+    from ..io.atomic import jsonable
 
     s = result.summary
     if as_json:
@@ -64,11 +65,7 @@ def _report(result, paths, as_json: bool) -> None:
         return
     f = s["force"]
     counts = s["event_counts"]["by_kind"]
-    alarms = {
-        k: v
-        for k, v in counts.items()
-        if k in ("hard_spot", "contact_loss", "force_high", "stagger_high", "height_low", "height_high")
-    }
+    alarms = {k: v for k, v in counts.items() if k in ALARM_KINDS}
     lines = [
         f"analysed {s['header']['input']}: {s['header']['rows']} rows at {s['header']['fs_hz']:.0f} Hz, "
         f"chainage {s['header']['chainage_start_m']:.1f} -> {s['header']['chainage_end_m']:.1f} m",

@@ -42,55 +42,17 @@ def calibrate(
     positions to the settled deflections of known weights, with standard errors, residuals and
     identifiability warnings; writes OUT, a copy of the config that differs only in those values."""
     with cli_errors():
+        from ..services import run_calibration
+
         result, report = run_calibration(run, loads, config, out, target=target, settle_s=settle_s, fit_zero=fit_zero)
     for w in result.warnings:
         info(f"ocsw: warning: {w}")
     if as_json:
-        from ..sinks.files import jsonable
+        from ..io.atomic import jsonable
 
         typer.echo(json.dumps(jsonable(report), indent=2, allow_nan=False))
         return
     typer.echo(format_report(report))
-
-
-def run_calibration(run, loads, config, out, *, target=None, settle_s=None, fit_zero=False):
-    """Validate the options, read the inputs, fit, write the calibrated config; return
-    ``(CalibrationResult, report dict)``."""
-    from ..calibrate import calibrate as _calibrate
-    from ..calibrate import check_lab_config
-    from ..config import load_config
-    from ..errors import UsageError
-    from ..io.calibration_io import read_holds_csv, write_calibrated_config
-    from ..io.reader import read_run
-
-    target = Path(target) if target is not None else Path(config)
-    if Path(out).resolve() in {Path(config).resolve(), target.resolve()}:
-        raise UsageError(f"--out {out}: must differ from the input config (the nominal values are kept there)")
-    if settle_s is not None and not (settle_s >= 0 and math.isfinite(settle_s)):
-        raise UsageError(f"--settle-s: must be a number >= 0, got {settle_s}")
-    cfg = load_config(config)
-    check_lab_config(cfg)
-    target_cfg = load_config(target) if target != Path(config) else cfg
-    holds = read_holds_csv(loads)
-    lab = read_run(run, cfg)
-    result = _calibrate(lab.time_s, lab.laser_range_m, holds, cfg, settle_s=settle_s, fit_zero=fit_zero)
-    result.apply(target_cfg)  # same strip? fitted values valid there?
-    written = write_calibrated_config(
-        target, out, result, run_name=Path(run).name, run_sha256=lab.sha256, run_metadata=lab.metadata
-    )
-    report = result.to_dict()
-    report.update(
-        {
-            "run": str(run),
-            "run_sha256": lab.sha256,
-            "run_metadata": dict(lab.metadata),
-            "holds_file": str(loads),
-            "config": str(config),
-            "target": str(target),
-            "out": str(written),
-        }
-    )
-    return result, report
 
 
 def _num(value: float | None, fmt: str) -> str:

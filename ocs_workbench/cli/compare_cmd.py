@@ -35,7 +35,7 @@ def compare(
 ) -> None:
     """Compare two analysed runs of the same line: section/span statistics, events, verdict."""
     with cli_errors():
-        from ..sinks.compare import compare_files, comparison_json, format_table, parse_tolerances, write_junit
+        from ..compare import compare_files, comparison_json, format_table, parse_tolerances, write_junit
 
         result = compare_files(
             baseline,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from .analyze_cmd import _report, run_analysis
+from .analyze_cmd import print_analysis, run_analysis
 from .common import cli_errors, info
 
 #: The built-in demo: 3 km at 160 km/h, two hard spots, a contact loss, dropouts and spikes.
@@ -39,5 +39,5 @@ def demo(
         result, paths = run_analysis(
             sim["run"], None, out, sim["masts"], "never", recording=not no_recording, stem="demo"
         )
-    _report(result, paths, as_json=False)
+    print_analysis(result, paths, as_json=False)
     info(f"  simulated input and truth: {sim['run']}, {sim['truth']}", level=0)

@@ -19,7 +19,7 @@ def report(
 ) -> None:
     """Write one self-contained HTML report (inline SVG plots, no network) and the same content as JSON."""
     with cli_errors():
-        from ..sinks.report import write_report
+        from ..report import write_report
 
         paths = write_report(list(summaries), out)
         info(f"wrote {paths['html']} and {paths['json']}")

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
-from .report_data import STATISTICS
+from ..report.data import STATISTICS
 
 LEVELS = ("ok", "info", "warning", "regression", "critical")
 FAIL_LEVELS = ("never", "info", "warning", "regression", "critical")

@@ -19,7 +19,7 @@ import numpy as np
 from ..config import Config
 from ..detect.events import Event, alarm_peaks, detect_alarms_block
 from ..detect.kinds import ALARM_KINDS
-from .recording_data import BLOCK_FIELDS, RecordingBlock
+from .data import BLOCK_FIELDS, RecordingBlock
 
 __all__ = ["SERIES_WINDOW_FIELDS", "SHAPE_WINDOW_FIELDS", "WindowBuffer", "WindowRows", "candidate_peaks"]
 
@@ -66,7 +66,7 @@ class WindowRows:
         return len(self.columns["time_s"])
 
 
-class _Part:
+class Part:
     """Consecutive rows of one window: in memory (``columns``) or at ``offset`` of the spill file."""
 
     __slots__ = ("columns", "n", "offset")
@@ -75,7 +75,7 @@ class _Part:
         self.n, self.offset, self.columns = n, offset, columns
 
 
-class _PartStore:
+class PartStore:
     """Where the rows of a :class:`WindowBuffer` wait: in memory, or, with ``directory``, in an
     unnamed temporary file there (removed when closed, or by the system if the process dies), so
     that memory holds only the parts' places. A part is its fields one after the other."""
@@ -91,7 +91,7 @@ class _PartStore:
         self._layout: list[tuple[str, np.dtype, tuple[int, ...], int]] = []  # name, dtype, row shape, row bytes
         self.row_bytes = 0
 
-    def put(self, columns: dict[str, np.ndarray]) -> _Part:
+    def put(self, columns: dict[str, np.ndarray]) -> Part:
         """Keep rows (views are fine: they are copied or written here)."""
         n = len(columns["time_s"])
         if not self._layout:
@@ -99,17 +99,17 @@ class _PartStore:
                             for k, v in columns.items()]  # fmt: skip
             self.row_bytes = sum(lay[3] for lay in self._layout)
         if self.directory is None:
-            return _Part(n, columns={k: np.array(v) for k, v in columns.items()})
+            return Part(n, columns={k: np.array(v) for k, v in columns.items()})
         if self._file is None:
             self._file = tempfile.TemporaryFile(prefix=".ocsw-windows-", dir=self.directory)
-        part = _Part(n, offset=self.size)
+        part = Part(n, offset=self.size)
         self._file.seek(self.size)
         for name, dtype, _, _ in self._layout:
             self._file.write(np.ascontiguousarray(columns[name], dtype).data)
         self.size += n * self.row_bytes
         return part
 
-    def get(self, part: _Part, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    def get(self, part: Part, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Fields ``names`` (default: all) of a part."""
         if part.columns is not None:
             return part.columns if names is None else {k: part.columns[k] for k in names}
@@ -123,7 +123,7 @@ class _PartStore:
             pos += part.n * row_bytes
         return out
 
-    def compact(self, live: Sequence[_Part]) -> None:
+    def compact(self, live: Sequence[Part]) -> None:
         """Copy the ``live`` parts to a new file when the dropped ones take most of this one."""
         live_bytes = sum(p.n for p in live) * self.row_bytes
         if self._file is None or self.size <= max(2 * live_bytes, self.COMPACT_MIN_BYTES):
@@ -167,7 +167,7 @@ class WindowBuffer:
         #: [t_peak, t_from, t_to, ratio, parts]
         self.windows: list[list[Any]] = []
         self._tail: dict[str, np.ndarray] | None = None
-        self._store = _PartStore(spill_dir)
+        self._store = PartStore(spill_dir)
 
     @property
     def n_rows(self) -> int:
@@ -190,7 +190,7 @@ class WindowBuffer:
         self._tail = None
         self._store.close()
 
-    def _keep(self, src: Any, a: int, b: int) -> _Part:
+    def _keep(self, src: Any, a: int, b: int) -> Part:
         return self._store.put({name: getattr(src, name)[a:b] for name in self.fields})
 
     def push(self, block: RecordingBlock, peaks: Sequence[tuple[float, float]]) -> None:
@@ -234,7 +234,7 @@ class WindowBuffer:
         of the held rows are joined; the picked rows are gathered part by part (so the memory
         this takes is that of the rows returned, not of all rows held).
         """
-        parts: list[_Part] = [p for w in self.windows for p in w[4]]
+        parts: list[Part] = [p for w in self.windows for p in w[4]]
         if not parts:
             return None
         times = np.concatenate([self._store.get(p, ("time_s",))["time_s"] for p in parts])
@@ -258,7 +258,7 @@ class WindowBuffer:
             return None
         return WindowRows(self._gather(parts, order[mask]))
 
-    def _gather(self, parts: Sequence[_Part], index: np.ndarray) -> dict[str, np.ndarray]:
+    def _gather(self, parts: Sequence[Part], index: np.ndarray) -> dict[str, np.ndarray]:
         """Rows ``index`` of the parts laid end to end, read part by part."""
         starts = np.cumsum([0] + [p.n for p in parts])
         which = np.searchsorted(starts, index, side="right") - 1

@@ -13,7 +13,7 @@ import rerun.blueprint as rrb
 from ..config import Config
 from ..detect.events import Event
 from ..io.masts import Masts
-from .recording_data import MARKER_PLOT, RecordingHeader, RecordingOptions, split_finite
+from .data import MARKER_PLOT, RecordingHeader, RecordingOptions, split_finite
 
 __all__ = ["PLAN_OFFSET_M", "SEVERITY_COLORS", "blueprint", "plan_view", "static_styles"]
 

@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 from ..detect.kinds import ALARM_KINDS, BELOW_KINDS, SEVERITIES
-from .compare_rules import PROFILE_BIN_M, _note, level_index
-from .report_data import AnalysedRun, scan_results
+from ..io.outputs import AnalysedRun
+from ..report.data import scan_results
+from .rules import PROFILE_BIN_M, _note, level_index
 
 # --------------------------------------------------------------------------- alignment
 

@@ -11,9 +11,9 @@ coverage, run force statistics, force / stagger / height / acceleration along ch
 limits, the hard-spot and contact-loss map, the section and span tables with pass/fail per limit,
 and the ranked event list.
 
-:func:`load_run` is shared with :mod:`ocs_workbench.sinks.compare`. Loading lives in
-:mod:`ocs_workbench.sinks.report_data`, the HTML in :mod:`ocs_workbench.sinks.report_html`; this
-module builds the report's content, writes the files and re-exports the public names.
+:func:`~ocs_workbench.io.outputs.load_run` (in ``io/``) is shared with :mod:`ocs_workbench.compare`;
+the binned pass over the results is :mod:`.data`, the HTML :mod:`.html` and :mod:`.plots`; this
+module builds the report's content and writes the files.
 """
 
 from __future__ import annotations
@@ -27,21 +27,10 @@ from typing import Any
 from .. import __version__
 from ..detect.kinds import ALARM_KINDS
 from ..errors import UsageError
-from ..io.atomic import atomic_path, ensure_out_dir
-from .files import jsonable
-from .report_data import (
-    REQUIRED_EVENT_COLUMNS,
-    RESULT_COLUMNS,
-    STATISTICS,
-    AnalysedRun,
-    Binned,
-    file_sha256,
-    iter_results,
-    load_run,
-    ranked_events,
-    scan_results,
-)
-from .report_html import render_html
+from ..io.atomic import ensure_out_dir, jsonable, write_text
+from ..io.outputs import REQUIRED_EVENT_COLUMNS, RESULT_COLUMNS, AnalysedRun, file_sha256, iter_results, load_run
+from .data import STATISTICS, Binned, ranked_events, scan_results
+from .html import render_html
 
 __all__ = [
     "REPORT_VERSION",
@@ -60,7 +49,6 @@ __all__ = [
     "report_json",
     "scan_results",
     "write_report",
-    "write_text_atomic",
 ]
 
 REPORT_VERSION = 1
@@ -178,25 +166,6 @@ def write_report(summaries: list[str | Path], out: str | Path = "report.html") -
     report = build_report(runs)
     ensure_out_dir(out.parent if str(out.parent) else ".")
     paths = {"html": out, "json": json_path_for(out)}
-    write_text_atomic(paths["json"], json.dumps(report_json(report), separators=(",", ":"), allow_nan=False) + "\n")
-    write_text_atomic(paths["html"], render_html(report))
+    write_text(paths["json"], json.dumps(report_json(report), separators=(",", ":"), allow_nan=False) + "\n")
+    write_text(paths["html"], render_html(report))
     return paths
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` atomically, readable like any file the user creates (umask applies)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-        tmp.chmod(0o666 & ~_umask())
-    return path
-
-
-def _umask() -> int:
-    """The process umask without changing it (Linux /proc; 0o022 elsewhere)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0o022

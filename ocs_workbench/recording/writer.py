@@ -54,29 +54,27 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
 from ..config import Config
 from ..detect.events import Event
 from ..detect.kinds import ALARM_KINDS
-from ..io.atomic import atomic_path
+from ..io.atomic import AtomicFile
 from ..io.masts import Masts
 from ..model.response import build_model
-from ..pipeline import AnalysisContext, Block
-from .recording_data import (
+from . import columns as col
+from .data import (
     LEVELS,
     MARKER_PLOT,
     SERIES_FIELDS,
     CellStream,
-    Ragged,
     RecordingBlock,
     RecordingHeader,
     RecordingOptions,
@@ -87,41 +85,16 @@ from .recording_data import (
     smooth_cells,
     strip_frames,
 )
-from .recording_layout import blueprint, plan_view, static_styles
-from .recording_windows import SERIES_WINDOW_FIELDS, SHAPE_WINDOW_FIELDS, WindowBuffer, candidate_peaks
+from .layout import blueprint, plan_view, static_styles
+from .windows import SERIES_WINDOW_FIELDS, SHAPE_WINDOW_FIELDS, WindowBuffer, candidate_peaks
 
-__all__ = ["APP_ID", "RecordingHeader", "RecordingOptions", "RecordingSink", "RecordingWriter", "write_recording"]
+__all__ = ["APP_ID", "RecordingWriter"]
 
 APP_ID = "ocs_workbench"
 #: The viewer compacts chunks that are unsorted on a timeline up to this many rows.
 UNSORTED_CHUNK_ROWS = 1024
 #: The strip frames of the alarm windows are drawn this many at a time (rounded to whole chunks).
 STRIP_SLICE_ROWS = 8192
-
-
-def _ns(time_s: np.ndarray) -> np.ndarray:
-    """Seconds → integer nanoseconds as timedelta64[ns] (float seconds would put stamps 1 ns off)."""
-    return np.rint(np.asarray(time_s, float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-
-
-def _mm(chainage_m: np.ndarray) -> np.ndarray:
-    """Metres → integer millimetres."""
-    return np.rint(np.asarray(chainage_m, float) * 1e3).astype(np.int64)
-
-
-def _indexes(time_s: np.ndarray, chainage_m: np.ndarray) -> list[rr.TimeColumn]:
-    return [rr.TimeColumn("time", duration=_ns(time_s)), rr.TimeColumn("chainage", sequence=_mm(chainage_m))]
-
-
-@contextlib.contextmanager
-def _strict() -> Iterator[None]:
-    """Rerun strict mode for the enclosed calls: a misuse raises instead of warning and dropping data."""
-    before = rr.strict_mode()
-    rr.set_strict_mode(True)
-    try:
-        yield
-    finally:
-        rr.set_strict_mode(before)
 
 
 class RecordingWriter:
@@ -151,7 +124,7 @@ class RecordingWriter:
         self._smooth = CellStream(opts.smooth_step_m, opts.series_max_dt_s, self._emit_smooth)
         self._budgets = opts.full_rate_budgets(header.n_rows, header.fs_hz)
         #: Scalar rows waiting, per entity, until they fill a chunk (see :meth:`_queue`).
-        self._queued: dict[str, _Queued] = {}
+        self._queued: dict[str, col.Queued] = {}
         self._windows_sent = False
         self._last_tick: float | None = None
         self._last_vehicle_tick: float | None = None
@@ -159,8 +132,8 @@ class RecordingWriter:
         self._alarms: list[Event] = []
         self._rec: rr.RecordingStream | None = None
         self._closed = False
-        self._atomic = atomic_path(self.path)
-        self._tmp = self._atomic.__enter__()
+        self._file = AtomicFile(self.path)
+        self._tmp = self._file.tmp
         # The rows around candidate alarms wait on disk beside the file, not in memory (their
         # budgets grow with the run's length up to their cap).
         spill = self._tmp.parent
@@ -187,7 +160,7 @@ class RecordingWriter:
         """
         self = cls(Path(path), cfg, header, options or RecordingOptions(), model)
         try:
-            with _strict():
+            with col.strict():
                 self._rec = rr.RecordingStream(APP_ID, send_properties=True)
                 self._start(masts)
         except BaseException:
@@ -209,7 +182,7 @@ class RecordingWriter:
         if self._rec is None:
             raise RuntimeError("recording is not open")
         try:
-            with _strict():
+            with col.strict():
                 self._envelopes.push(None, final=True)
                 self._smooth.push(None, final=True)
                 for entity in list(self._queued):
@@ -224,7 +197,7 @@ class RecordingWriter:
         self._drop_windows()
         self.stats["bytes"] = self._tmp.stat().st_size
         self._closed = True
-        self._atomic.__exit__(None, None, None)
+        self._file.commit()
         return self.path
 
     def abort(self) -> None:
@@ -241,8 +214,7 @@ class RecordingWriter:
             self._rec = None
         with contextlib.suppress(Exception):
             self._drop_windows()
-        with contextlib.suppress(BaseException):
-            self._atomic.__exit__(RuntimeError, RuntimeError("recording aborted"), None)
+        self._file.discard()
 
     def _drop_windows(self) -> None:
         """Close the window buffers (and their spill files)."""
@@ -288,7 +260,7 @@ class RecordingWriter:
         assert self._rec is not None
         for s in range(0, len(t), chunk):
             e = min(len(t), s + chunk)
-            self._rec.send_columns(entity, indexes=_indexes(t[s:e], c[s:e]), columns=columns(s, e), strict=True)
+            self._rec.send_columns(entity, indexes=col.indexes(t[s:e], c[s:e]), columns=columns(s, e), strict=True)
 
     def _queue(
         self, entity: str, t: np.ndarray, c: np.ndarray, values: np.ndarray, make: Callable[[np.ndarray], Any]
@@ -300,7 +272,7 @@ class RecordingWriter:
         the file is closed (rerun keeps a manifest row per chunk, one column per component of the
         recording, for the file's footer). Queued, an entity holds at most one chunk's rows.
         """
-        q = self._queued.setdefault(entity, _Queued(make))
+        q = self._queued.setdefault(entity, col.Queued(make))
         q.parts.append((t, c, values))
         q.n += len(t)
         if q.n >= self._scalar_chunk:
@@ -325,7 +297,7 @@ class RecordingWriter:
             raise RuntimeError("recording is closed")
         if block.n == 0:
             return
-        with _strict():
+        with col.strict():
             self.stats["rows"] += block.n
             self._send_strip(block)
             peaks = candidate_peaks(block, self.cfg)
@@ -356,28 +328,28 @@ class RecordingWriter:
             origins, n_arrows = fr.arrow_origins.rows(s, e)
             vectors, _ = fr.arrow_vectors.rows(s, e)
             return [
-                rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), _strips(points, lengths), lengths=n_strips),
-                rr.ComponentColumn(rr.Points2D.descriptor_positions(), _positions(lasers), lengths=n_lasers),
-                rr.ComponentColumn(rr.Arrows2D.descriptor_origins(), _positions(origins), lengths=n_arrows),
-                rr.ComponentColumn(rr.Arrows2D.descriptor_vectors(), _vectors(vectors), lengths=n_arrows),
+                rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), col.strips(points, lengths), lengths=n_strips),
+                rr.ComponentColumn(rr.Points2D.descriptor_positions(), col.positions(lasers), lengths=n_lasers),
+                rr.ComponentColumn(rr.Arrows2D.descriptor_origins(), col.positions(origins), lengths=n_arrows),
+                rr.ComponentColumn(rr.Arrows2D.descriptor_vectors(), col.vectors(vectors), lengths=n_arrows),
             ]
 
         t, c = block.time_s[rows], block.chainage_m[rows]
         self._send("strip/head", t, c, head, o.strip_chunk_rows)
-        self._send("strip/contact", t, c, lambda s, e: _points(fr.contact, s, e), self._scalar_chunk)
+        self._send("strip/contact", t, c, lambda s, e: col.points(fr.contact, s, e), self._scalar_chunk)
 
     def _emit_envelopes(self, rows: dict[str, np.ndarray], starts: np.ndarray) -> None:
         cells = envelope_cells(rows, starts)
         t, c = rows["time_s"][starts], rows["chainage_m"][starts]
         self.stats["series_cells"] += len(starts)
-        self._queue("series/force/contact", t, c, cells["force_N"], _scalar_columns)
-        self._queue("series/accel/max", t, c, cells["accel_m_s2"], _scalar_columns)
+        self._queue("series/force/contact", t, c, cells["force_N"], col.scalar_columns)
+        self._queue("series/accel/max", t, c, cells["accel_m_s2"], col.scalar_columns)
 
     def _emit_smooth(self, rows: dict[str, np.ndarray], starts: np.ndarray) -> None:
         cells = smooth_cells(rows, starts)
         t, c = rows["time_s"][starts], rows["chainage_m"][starts]
-        self._queue("series/stagger/position", t, c, cells["stagger_m"], _scalar_columns)
-        self._queue("series/height/wire", t, c, cells["height_m"], _scalar_columns)
+        self._queue("series/stagger/position", t, c, cells["stagger_m"], col.scalar_columns)
+        self._queue("series/height/wire", t, c, cells["height_m"], col.scalar_columns)
         self._plan.append((c, cells["stagger_m"]))
         # Speed and the plan view's vehicle at vehicle_hz: the first cell of each tick.
         tick = np.floor(t * self.opts.vehicle_hz)
@@ -387,8 +359,8 @@ class RecordingWriter:
         if len(sel):
             lateral = np.nan_to_num(cells["stagger_m"][sel]) * self.header.direction * self.opts.plan_scale
             xy = np.column_stack([c[sel], lateral]).astype(np.float32)
-            self._queue("series/speed/speed", t[sel], c[sel], cells["speed_kmh"][sel], _scalar_columns)
-            self._queue("plan/vehicle", t[sel], c[sel], xy, _point_columns)
+            self._queue("series/speed/speed", t[sel], c[sel], cells["speed_kmh"][sel], col.scalar_columns)
+            self._queue("plan/vehicle", t[sel], c[sel], xy, col.point_columns)
 
     def _send_limits(self, t: np.ndarray, c: np.ndarray) -> None:
         det = self.cfg.detection
@@ -399,7 +371,7 @@ class RecordingWriter:
             "series/height/limits": [det.height_min_m, det.height_max_m],
         }
         for path, values in limits.items():
-            self._queue(path, t, c, np.tile(np.asarray(values, float), (len(t), 1)), _scalar_columns)
+            self._queue(path, t, c, np.tile(np.asarray(values, float), (len(t), 1)), col.scalar_columns)
 
     # ------------------------------------------------------------------ events and plan
 
@@ -414,12 +386,12 @@ class RecordingWriter:
             raise RuntimeError("recording is closed")
         if not self._windows_sent:
             self._windows_sent = True
-            with _strict():
+            with col.strict():
                 self._send_windows(events)
         events = sorted((ev for ev in events if math.isfinite(ev.time_peak_s)), key=lambda ev: ev.time_peak_s)
         if not events:
             return
-        with _strict():
+        with col.strict():
             self.stats["events"] += len(events)
             for entity, group in (
                 ("log/alarms", [ev for ev in events if ev.kind in ALARM_KINDS]),
@@ -468,7 +440,7 @@ class RecordingWriter:
             ):
                 v = np.where(rows.valid & np.isfinite(values), values, np.nan)[src]
                 v[brk] = np.nan
-                self._send(entity, tt, c[src], _scalars(v), self._scalar_chunk)
+                self._send(entity, tt, c[src], col.scalars(v), self._scalar_chunk)
         frames = self._shape_rows.select(events, o.shape_window_s, self._budgets[1])
         self._shape_rows.close()
         if frames is not None:
@@ -486,7 +458,7 @@ class RecordingWriter:
         flat: dict[str, Any] = {}
         flatten("", {k: header[k] for k in keep if k in header}, flat)
         if flat:
-            with _strict():
+            with col.strict():
                 self._rec.send_property("provenance", rr.AnyValues(**flat))
 
     def _send_plan(self) -> None:
@@ -495,118 +467,3 @@ class RecordingWriter:
         y = np.concatenate([p[1] for p in self._plan]) if self._plan else np.zeros(0)
         for path, archetype in plan_view(c, y, self._alarms, self.header.direction, self.opts):
             self._log_static(path, archetype)
-
-
-def _strips(points: np.ndarray, lengths: np.ndarray) -> rr.components.LineStrip2DBatch:
-    """Line strips as one Arrow array built from flat points (N, 2) and points per strip (vectorized)."""
-    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
-    values = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(points, np.float32).ravel()), type=dtype.value_type
-    )
-    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths, dtype=np.int64)]).astype(np.int32))
-    return rr.components.LineStrip2DBatch(pa.ListArray.from_arrays(offsets, values, type=dtype))
-
-
-def _points(ragged: Ragged, start: int, stop: int) -> list[rr.ComponentColumn]:
-    """A Points2D positions column of rows ``start:stop`` (rows may be empty)."""
-    values, counts = ragged.rows(start, stop)
-    return [rr.ComponentColumn(rr.Points2D.descriptor_positions(), _positions(values), lengths=counts)]
-
-
-def _positions(xy: np.ndarray) -> rr.components.Position2DBatch:
-    """Points (N, 2) as a position batch (float32)."""
-    return rr.components.Position2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
-
-
-def _vectors(xy: np.ndarray) -> rr.components.Vector2DBatch:
-    """Vectors (N, 2) as a vector batch (float32)."""
-    return rr.components.Vector2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
-
-
-def _scalar_columns(values: np.ndarray) -> Any:
-    """Scalars columns of values (n,) or (n, k)."""
-    return rr.Scalars.columns(scalars=values)
-
-
-def _point_columns(xy: np.ndarray) -> Any:
-    """Points2D position columns of points (n, 2)."""
-    return rr.Points2D.columns(positions=xy)
-
-
-class _Queued:
-    """Rows of one entity waiting for a full chunk: ``(time, chainage, values)`` parts."""
-
-    def __init__(self, make: Callable[[np.ndarray], Any]) -> None:
-        self.make = make
-        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self.n = 0
-
-
-def _scalars(values: np.ndarray) -> Callable[[int, int], Any]:
-    """Columns of rows ``start:stop`` of scalars (n,) or (n, k)."""
-    return lambda s, e: rr.Scalars.columns(scalars=values[s:e])
-
-
-class RecordingSink:
-    """The recording as a block sink of a streamed analysis (:class:`~ocs_workbench.pipeline.BlockSink`).
-
-    Opens the writer on the first block (its run gives the header), sends every block, and at
-    :meth:`close` the ranked events (with their full-rate windows) and the provenance.
-    """
-
-    def __init__(self, path: str | Path, options: RecordingOptions | None = None) -> None:
-        self.path = Path(path)
-        self.options = options or RecordingOptions()
-        self.writer: RecordingWriter | None = None
-
-    def add_block(self, block: Any, context: Any) -> None:
-        """One :class:`~ocs_workbench.pipeline.Block` with its :class:`~ocs_workbench.pipeline.AnalysisContext`."""
-        if self.writer is None:
-            whole = block.run.n_samples == context.n_rows
-            header = RecordingHeader.from_run(block.run, context.n_rows, context.fs_hz, whole=whole)
-            self.writer = RecordingWriter.open(
-                self.path, context.config, header, masts=context.masts, options=self.options, model=context.model
-            )
-        self.writer.add_block(RecordingBlock.from_parts(block.run, block.estimate))
-
-    def close(self, result: Any) -> None:
-        """Events, provenance, plan view; the file is renamed into place."""
-        if self.writer is None:
-            raise RuntimeError(f"{self.path}: no block was recorded")
-        self.writer.add_events(result.events)
-        self.writer.add_provenance(result.summary.get("header", {}))
-        self.writer.close()
-
-    def abort(self) -> None:
-        """Remove the temporary file (nothing after a successful close)."""
-        if self.writer is not None:
-            self.writer.abort()
-
-    @property
-    def stats(self) -> dict[str, int]:
-        """What was written (see :attr:`RecordingWriter.stats`)."""
-        return dict(self.writer.stats) if self.writer is not None else {}
-
-
-def write_recording(result: Any, path: str | Path, *, options: RecordingOptions | None = None) -> dict[str, int]:
-    """Write the recording of an analysed run held in memory (``analyze(..., keep_rows=True)``).
-
-    Returns
-    -------
-    dict
-        Counts of what was written: ``rows``, ``series_cells``, ``strip_frames``, ``full_rate_rows``,
-        ``events``, ``bytes``.
-    """
-    if result.run is None or result.estimate is None:
-        raise ValueError("write_recording needs a result with its rows (analyze(..., keep_rows=True))")
-    run, cfg = result.run, result.config
-    context = AnalysisContext(cfg, build_model(cfg), run.n_samples, run.fs_hz, run.path, result.masts)
-    moving = result.moving if result.moving is not None else np.ones(run.n_samples, bool)
-    sink = RecordingSink(path, options)
-    try:
-        sink.add_block(Block(0, run, result.estimate, moving), context)
-        sink.close(result)
-    except BaseException:
-        sink.abort()
-        raise
-    return sink.stats

@@ -53,9 +53,10 @@ from typing import Any
 from .. import __version__
 from ..detect.kinds import BELOW_KINDS
 from ..errors import InputDataError, UsageError
-from .compare_align import Alignment, _profile, align, compare_events
-from .compare_output import comparison_json, format_table, junit_threshold, junit_xml, write_junit
-from .compare_rules import (
+from ..io.outputs import AnalysedRun, load_run
+from .align import Alignment, _profile, align, compare_events
+from .output import comparison_json, format_table, junit_threshold, junit_xml, write_junit
+from .rules import (
     DEFAULT_TOLERANCES,
     EXTREME_SE_RATIO,
     FAIL_LEVELS,
@@ -69,7 +70,6 @@ from .compare_rules import (
     level_index,
     parse_tolerances,
 )
-from .report import AnalysedRun, load_run
 
 __all__ = [
     "BELOW_KINDS",

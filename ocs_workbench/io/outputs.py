@@ -1,6 +1,6 @@
-"""Loading analysed runs back from their output files for ``ocsw report`` and ``ocsw compare``:
-:func:`load_run` (summary, events and results checked against each other), and one bounded-memory
-pass over ``results.parquet`` (:func:`scan_results`: plot envelopes, the stagger profile)."""
+"""Reading an analysed run back from its outputs: ``<stem>.summary.json`` with the
+``events.csv`` and ``results.parquet`` beside it (see ``docs/data-format.md``), as one typed
+:class:`AnalysedRun` that the report and compare both read."""
 
 from __future__ import annotations
 
@@ -8,16 +8,51 @@ import csv
 import hashlib
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from ..detect.kinds import SEVERITIES
 from ..errors import InputDataError
-from .files import EVENT_COLUMNS
+
+__all__ = [
+    "EVENT_COLUMNS",
+    "REQUIRED_EVENT_COLUMNS",
+    "RESULT_COLUMNS",
+    "RESULT_UNITS",
+    "AnalysedRun",
+    "file_sha256",
+    "iter_results",
+    "load_run",
+    "num_or_none",
+    "output_paths",
+]
+
+#: ``events.csv`` columns, in order (``docs/data-format.md``).
+EVENT_COLUMNS = (
+    "kind", "chainage_start_m", "chainage_end_m", "chainage_peak_m", "time_peak_s", "peak_value", "unit",
+    "threshold", "severity", "span", "time_start_s", "time_end_s", "duration_s", "detail",
+)  # fmt: skip
+RESULT_UNITS = {
+    "time_s": "s", "chainage_m": "m", "contact_force_N": "N", "contact_position_m": "m", "wire_height_m": "m",
+    "accel_max_m_s2": "m/s^2", "contact_force_stats_N": "N", "speed_kmh": "km/h", "fit_residual_um": "um",
+}  # fmt: skip
+
+
+def output_paths(out_dir: Path, stem: str) -> dict[str, Path]:
+    """Where each output of ``<stem>`` goes."""
+    return {
+        "recording": out_dir / f"{stem}.rrd",
+        "results": out_dir / f"{stem}.results.parquet",
+        "events": out_dir / f"{stem}.events.csv",
+        "summary": out_dir / f"{stem}.summary.json",
+    }
+
 
 _ARROW_ERRORS = (OSError, ValueError, TypeError, KeyError, pa.ArrowException)
 #: Columns of ``events.csv`` a report needs (contract §4).
@@ -31,25 +66,6 @@ RESULT_COLUMNS = (
     "chainage_m", "contact_force_N", "contact_position_m", "wire_height_m", "accel_max_m_s2", "valid",
     "contact_force_stats_N", "contact_loss",
 )  # fmt: skip
-#: Section/span statistics shown in tables and compared by ``ocsw compare``: key, label, unit.
-STATISTICS = (
-    ("mean_N", "mean", "N"),
-    ("std_N", "σ", "N"),
-    ("max_N", "max", "N"),
-    ("min_N", "min", "N"),
-    ("stat_max_N", "stat max", "N"),
-    ("stat_min_N", "stat min", "N"),
-    ("contact_loss_pct", "contact loss", "%"),
-    ("force_max_wide_N", "max (wide band)", "N"),
-    ("height_min_m", "height min", "m"),
-    ("height_max_m", "height max", "m"),
-    ("stagger_max_abs_m", "|stagger| max", "m"),
-    ("accel_max_m_s2", "accel max", "m/s²"),
-    ("coverage_pct", "coverage", "%"),
-)
-
-
-# --------------------------------------------------------------------------- loading
 
 
 @dataclass
@@ -125,8 +141,8 @@ class AnalysedRun:
 
     @property
     def chainage_range_m(self) -> tuple[float, float]:
-        a = _num_or_none(self.header.get("chainage_start_m"))
-        b = _num_or_none(self.header.get("chainage_end_m"))
+        a = num_or_none(self.header.get("chainage_start_m"))
+        b = num_or_none(self.header.get("chainage_end_m"))
         if a is None or b is None:
             a, b = self._scanned_range()
         return (min(a, b), max(a, b))
@@ -143,7 +159,8 @@ class AnalysedRun:
         return lo, hi
 
 
-def _num_or_none(v: Any) -> float | None:
+def num_or_none(v: Any) -> float | None:
+    """``v`` as a finite float, else None."""
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -175,7 +192,7 @@ def load_run(summary_path: str | Path) -> AnalysedRun:
             raise InputDataError(f"{path}: summary '{key}' is not a list")
         for i, row in enumerate(rows):
             ok = isinstance(row, dict) and all(
-                _num_or_none(row.get(k)) is not None for k in ("chainage_start_m", "chainage_end_m")
+                num_or_none(row.get(k)) is not None for k in ("chainage_start_m", "chainage_end_m")
             )
             if not ok:
                 raise InputDataError(f"{path}: summary {key}[{i}] has no numeric chainage_start_m/chainage_end_m")
@@ -225,8 +242,6 @@ def _read_events(path: Path) -> list[dict[str, Any]]:
 
 
 def _check_results(run: AnalysedRun) -> None:
-    import pyarrow.parquet as pq
-
     path = run.results_path
     try:
         pf = pq.ParquetFile(path)
@@ -248,10 +263,8 @@ def _check_results(run: AnalysedRun) -> None:
         raise InputDataError(f"{path}: analysed another input than {run.summary_path.name} (source sha256 differs)")
 
 
-def iter_results(path: Path, columns: list[str], batch_rows: int = 262_144):
+def iter_results(path: Path, columns: list[str], batch_rows: int = 262_144) -> Iterator[dict[str, np.ndarray]]:
     """Yield ``{column: ndarray}`` batches of ``results.parquet`` (bounded memory, file order)."""
-    import pyarrow.parquet as pq
-
     try:
         pf = pq.ParquetFile(path)
         names = set(pf.schema_arrow.names)
@@ -266,132 +279,10 @@ def iter_results(path: Path, columns: list[str], batch_rows: int = 262_144):
         raise InputDataError(f"{path}: not a readable results.parquet ({type(exc).__name__}: {exc})") from None
 
 
-class Binned:
-    """Min, max, sum and count of ``y`` per equal-width bin of ``x``, accumulated batch by batch.
-
-    Bin ``k`` covers ``[lo + k·width, lo + (k+1)·width)``; values outside go to the end bins.
-    """
-
-    def __init__(self, lo: float, width: float, n: int) -> None:
-        self.lo, self.width, self.n = float(lo), float(width), int(max(n, 1))
-        self.min = np.full(self.n, np.inf)
-        self.max = np.full(self.n, -np.inf)
-        self.sum = np.zeros(self.n)
-        self.count = np.zeros(self.n, np.int64)
-
-    def add(self, x: np.ndarray, y: np.ndarray) -> None:
-        ok = np.isfinite(x) & np.isfinite(y)
-        if not ok.all():
-            x, y = x[ok], y[ok]
-        if len(x) == 0:
-            return
-        idx = np.clip(np.floor((x - self.lo) / self.width), 0, self.n - 1).astype(np.int64)
-        # rows of one bin are contiguous for a monotonic chainage: reduce runs, then scatter
-        starts = np.flatnonzero(np.r_[True, idx[1:] != idx[:-1]])
-        bins = idx[starts]
-        np.minimum.at(self.min, bins, np.minimum.reduceat(y, starts))
-        np.maximum.at(self.max, bins, np.maximum.reduceat(y, starts))
-        np.add.at(self.sum, bins, np.add.reduceat(y, starts))
-        np.add.at(self.count, bins, np.diff(np.r_[starts, len(idx)]))
-
-    def envelope(self) -> dict[str, Any]:
-        """Non-empty bins: centres ``x``, ``min``, ``max`` and ``bin_m`` (for plots)."""
-        k = np.flatnonzero(self.count > 0)
-        return {"x": self.lo + (k + 0.5) * self.width, "min": self.min[k], "max": self.max[k], "bin_m": self.width}
-
-    def means(self, min_count: int = 1) -> dict[int, float]:
-        """Mean per bin with at least ``min_count`` values, keyed by ``round(lo/width) + k``."""
-        base = round(self.lo / self.width)
-        k = np.flatnonzero(self.count >= min_count)
-        return {int(base + i): float(v) for i, v in zip(k, self.sum[k] / self.count[k], strict=True)}
-
-
-def _masked(values: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
-    return values if valid is None else np.where(valid, values, np.nan)
-
-
-def scan_results(
-    run: AnalysedRun,
-    *,
-    envelope_range: tuple[float, float] | None = None,
-    n_bins: int = 2000,
-    profile_bin_m: float | None = None,
-    mapping: Any = None,
-) -> dict[str, Any]:
-    """One pass over ``results.parquet``: plot envelopes and/or the line-frame stagger profile.
-
-    Only valid rows count. ``series`` holds min/max envelopes over ``n_bins`` bins of
-    ``envelope_range``; ``profile`` the mean line-frame stagger (``contact_position_m`` ×
-    direction) per ``profile_bin_m`` bin of chainage, mapped through ``mapping`` when given.
-    """
-    series_cols = {
-        "force_wide_N": "contact_force_N",
-        "force_stats_N": "contact_force_stats_N",
-        "stagger_line_frame_m": "contact_position_m",
-        "wire_height_m": "wire_height_m",
-        "accel_max_m_s2": "accel_max_m_s2",
-    }
-    env: dict[str, Binned] = {}
-    if envelope_range is not None:
-        lo, hi = envelope_range
-        width = (hi - lo) / n_bins if hi > lo else 1.0
-        env = {name: Binned(lo, width, n_bins) for name in series_cols}
-    prof = None
-    if profile_bin_m is not None:
-        a, b = run.chainage_range_m
-        if mapping is not None:
-            a, b = sorted((float(mapping(a)), float(mapping(b))))
-        start = (math.floor(a / profile_bin_m) - 2) * profile_bin_m
-        prof = Binned(start, profile_bin_m, math.ceil((b - start) / profile_bin_m) + 3)
-    seen: set[str] = set()
-    for batch in iter_results(run.results_path, list(RESULT_COLUMNS)):
-        seen.update(batch)
-        c = batch["chainage_m"]
-        valid = batch.get("valid")
-        for name, binned in env.items():
-            col = series_cols[name]
-            if col in batch:
-                y = batch[col] * run.direction if name == "stagger_line_frame_m" else batch[col]
-                binned.add(c, _masked(y, valid))
-        if prof is not None:
-            x = c if mapping is None else np.asarray(mapping(c), dtype=float)
-            prof.add(x, _masked(batch["contact_position_m"] * run.direction, valid))
-    out: dict[str, Any] = {}
-    if env:
-        out["series"] = {name: (b.envelope() if series_cols[name] in seen else None) for name, b in env.items()}
-    if prof is not None:
-        out["profile"] = prof.means(min_count=5)
-    return out
-
-
 def file_sha256(path: Path) -> str:
+    """Hex sha256 of a file, read 1 MiB at a time."""
     h = hashlib.sha256()
     with path.open("rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def ranked_events(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Events most severe first, then by peak/threshold, then along the line (the order of
-    :func:`ocs_workbench.detect.events.rank`); each gets ``rank`` (1-based) and ``ratio`` =
-    |peak| / threshold (None without a threshold)."""
-
-    def ratio(ev: dict[str, Any]) -> float | None:
-        thr, peak = ev["threshold"], ev["peak_value"]
-        if not (math.isfinite(thr) and thr != 0 and math.isfinite(peak)):
-            return None
-        return abs(peak) / thr
-
-    def key(ev: dict[str, Any]) -> tuple:
-        r = ratio(ev)
-        c = ev["chainage_peak_m"]
-        return (-SEVERITIES.index(ev["severity"]), -(r or 0.0), c if math.isfinite(c) else math.inf)
-
-    out = []
-    for k, ev in enumerate(sorted(events, key=key), start=1):
-        row = dict(ev)
-        row["rank"] = k
-        row["ratio"] = ratio(ev)
-        out.append(row)
-    return out

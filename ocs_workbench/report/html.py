@@ -10,9 +10,10 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from . import report_plots as plots
-from .files import jsonable
-from .report_data import STATISTICS, _num_or_none
+from ..io.outputs import num_or_none
+from ..sinks.files import jsonable
+from . import plots
+from .data import STATISTICS
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:1.5em auto;max-width:1100px;color:#222;
@@ -336,9 +337,9 @@ def render_html(report: dict[str, Any]) -> str:
 
 
 def _duration_s(h: dict[str, Any]) -> float | None:
-    if _num_or_none(h.get("duration_s")) is not None:
+    if num_or_none(h.get("duration_s")) is not None:
         return float(h["duration_s"])
-    rows, fs = _num_or_none(h.get("rows")), _num_or_none(h.get("fs_hz"))
+    rows, fs = num_or_none(h.get("rows")), num_or_none(h.get("fs_hz"))
     return (rows - 1) / fs if rows and fs else None
 
 

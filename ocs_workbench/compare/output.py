@@ -7,9 +7,8 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from .compare_rules import level_index
-from .files import jsonable
-from .report import write_text_atomic
+from ..io.atomic import jsonable, write_text
+from .rules import level_index
 
 # --------------------------------------------------------------------------- outputs
 
@@ -83,7 +82,7 @@ def write_junit(comparison: dict[str, Any], path: str | Path) -> Path:
 
     path = Path(path)
     ensure_out_dir(path.parent if str(path.parent) else ".")
-    return write_text_atomic(path, junit_xml(comparison))
+    return write_text(path, junit_xml(comparison))
 
 
 _TABLE_STATS = (

@@ -1,0 +1,59 @@
+"""Writing ``<stem>.results.parquet`` block by block (``docs/data-format.md``): one row group per
+block, unit field metadata, the run's ``ocsw.*`` metadata, page checksums; atomically."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import OutputError
+from .atomic import AtomicFile
+from .outputs import RESULT_UNITS
+
+__all__ = ["ResultsWriter"]
+
+
+class ResultsWriter:
+    """``results.parquet`` written in blocks of rows: :meth:`write` each, then :meth:`close`
+    (renamed into place) or :meth:`abort` (nothing left behind)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._file: AtomicFile | None = None
+        self._writer: pq.ParquetWriter | None = None
+
+    def write(self, columns: dict[str, np.ndarray], metadata: dict[str, str]) -> None:
+        """One row group of ``columns`` (each shape (n,)); ``metadata``: the file's key/values,
+        taken from the first block."""
+        if self._writer is None:
+            fields = [pa.field(name, pa.array(v[:1]).type, metadata={"unit": RESULT_UNITS[name]}
+                               if name in RESULT_UNITS else None) for name, v in columns.items()]  # fmt: skip
+            schema = pa.schema(fields, metadata={k.encode(): str(v).encode() for k, v in metadata.items()})
+            self._file = AtomicFile(self.path)
+            try:
+                # float columns do not repeat: dictionary encoding only costs time (2x the write)
+                self._writer = pq.ParquetWriter(self._file.tmp, schema, write_page_checksum=True, use_dictionary=False)
+            except OSError as exc:
+                self._file.discard()
+                raise OutputError(f"{self.path}: cannot write ({exc})") from None
+        n = len(next(iter(columns.values())))
+        batch = pa.record_batch([pa.array(v) for v in columns.values()], schema=self._writer.schema)
+        self._writer.write_batch(batch, row_group_size=n)
+
+    def close(self) -> None:
+        """Finish the file and rename it into place."""
+        if self._writer is not None and self._file is not None:
+            self._writer.close()
+            self._file.commit()
+
+    def abort(self) -> None:
+        """Drop the file being written."""
+        if self._writer is not None:
+            with contextlib.suppress(Exception):  # already failing; the temporary file goes anyway
+                self._writer.close()
+        if self._file is not None:
+            self._file.discard()
