@@ -15,6 +15,9 @@ EXIT_ALARM = 1
 EXIT_USAGE = 2
 EXIT_INPUT = 3
 EXIT_INTERNAL = 4
+#: Interrupted by Ctrl-C (128 + SIGINT) or terminated by SIGTERM (128 + SIGTERM).
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 
 
 class OcsError(Exception):
@@ -63,8 +66,17 @@ def suggest(name: str, candidates: Iterable[str]) -> str:
     return f"; did you mean '{match[0]}'?" if match else ""
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised by the CLI's SIGTERM handler; unwinds like an interrupt (exit 143)."""
+
+
 def exit_code_for(exc: BaseException) -> int:
-    """Map an exception to the contract's exit code (4 for anything unexpected)."""
+    """Map an exception to the contract's exit code: 143 terminated, 130 interrupted, an
+    :class:`OcsError`'s own code, 4 for anything unexpected."""
+    if isinstance(exc, Terminated):
+        return EXIT_TERMINATED
+    if isinstance(exc, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
     if isinstance(exc, OcsError):
         return exc.exit_code
     return EXIT_INTERNAL

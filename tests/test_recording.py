@@ -24,6 +24,7 @@ from ocs_workbench.recording import RecordingOptions, write_recording
 from ocs_workbench.recording import windows as recording_windows
 from ocs_workbench.recording import writer as recording_module
 from ocs_workbench.recording.data import RecordingBlock
+from ocs_workbench.recording.entities import ENTITIES, entity_for
 from ocs_workbench.recording.windows import SERIES_WINDOW_FIELDS, WindowBuffer, candidate_peaks
 from ocs_workbench.services import analyze_to_outputs
 from ocs_workbench.simulate import simulate_run
@@ -171,6 +172,15 @@ def test_every_alarm_peak_is_a_candidate(forward):
     peaks = {t for t, _ in candidate_peaks(RecordingBlock.from_parts(result.run, result.estimate), result.config)}
     alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
     assert alarms and all(ev.time_peak_s in peaks for ev in alarms)
+
+
+def test_every_entity_is_in_the_entity_table(forward):
+    """The entities written are those :data:`ENTITIES` describes, and every row of it is written."""
+    _, _, _, chunks = forward
+    written = {path for path in chunks if path != "/__properties"}
+    assert all(entity_for(path) is not None for path in written), [p for p in written if entity_for(p) is None]
+    described = {entity_for(path) for path in written}
+    assert described == set(ENTITIES)
 
 
 def test_blueprint_and_properties_in_file(forward):

@@ -39,13 +39,12 @@ def run_analysis(run, config, out_dir, masts, fail_on, *, recording=True, stem=N
     """Shared by ``analyze`` and ``demo``: validate options, analyse, write the outputs."""
     from ..config import load_config
     from ..data import default_config_path
-    from ..errors import UsageError
-    from ..errors import suggest as _suggest
+    from ..errors import UsageError, suggest
     from ..services import analyze_to_outputs
 
     if fail_on not in FAIL_LEVELS:
         raise UsageError(
-            f"--fail-on: must be one of {list(FAIL_LEVELS)}, got {fail_on!r}{_suggest(fail_on, FAIL_LEVELS)}"
+            f"--fail-on: must be one of {list(FAIL_LEVELS)}, got {fail_on!r}{suggest(fail_on, FAIL_LEVELS)}"
         )
     cfg = load_config(config if config is not None else default_config_path())
     return analyze_to_outputs(

@@ -27,7 +27,7 @@ def cli_errors() -> Iterator[None]:
         raise
     except KeyboardInterrupt as exc:
         typer.echo("ocsw: interrupted; no partial output was left under a final name", err=True)
-        raise typer.Exit(getattr(exc, "exit_code", 130)) from None
+        raise typer.Exit(exit_code_for(exc)) from None
     except Exception as exc:  # noqa: BLE001 - the CLI boundary maps everything to an exit code
         if STATE["debug"]:
             traceback.print_exc(file=sys.stderr)

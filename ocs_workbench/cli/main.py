@@ -8,6 +8,7 @@ import signal
 import typer
 
 from .. import __version__
+from ..errors import Terminated
 from . import (
     analyze_cmd,
     batch_cmd,
@@ -63,12 +64,6 @@ app.command("view")(view_cmd.view)
 def _terminate(signum: int, _frame: object) -> None:
     """SIGTERM behaves like Ctrl-C: unwind, so temporary outputs are removed, then exit 143."""
     raise Terminated(signum)
-
-
-class Terminated(KeyboardInterrupt):
-    """Raised by the SIGTERM handler; caught at the CLI boundary like an interrupt."""
-
-    exit_code = 143
 
 
 def main() -> None:

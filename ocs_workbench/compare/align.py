@@ -14,7 +14,7 @@ import numpy as np
 from ..detect.kinds import ALARM_KINDS, BELOW_KINDS, SEVERITIES
 from ..io.outputs import AnalysedRun
 from ..report.data import scan_results
-from .rules import PROFILE_BIN_M, _note, level_index
+from .rules import PROFILE_BIN_M, level_index, note
 
 # --------------------------------------------------------------------------- alignment
 
@@ -48,7 +48,7 @@ def align(base: AnalysedRun, cur: AnalysedRun, notes: list[dict]) -> Alignment:
     common = sorted(set(bm) & set(cm), key=lambda k: cm[k])
     if len(common) < 2:
         notes.append(
-            _note(
+            note(
                 "warning",
                 "alignment",
                 "both runs have masts but fewer than two mast ids in common: aligned by chainage only",
@@ -59,7 +59,7 @@ def align(base: AnalysedRun, cur: AnalysedRun, notes: list[dict]) -> Alignment:
     xb = np.array([bm[k] for k in common])
     if np.any(np.diff(xb) <= 0) or np.any(np.diff(xc) <= 0):
         notes.append(
-            _note(
+            note(
                 "warning",
                 "alignment",
                 "the common masts are not in the same order in both runs: aligned by chainage only",
@@ -70,7 +70,7 @@ def align(base: AnalysedRun, cur: AnalysedRun, notes: list[dict]) -> Alignment:
     if offset < 1e-6:
         return Alignment("chainage (mast positions agree)", len(common), offset)
     notes.append(
-        _note(
+        note(
             "info",
             "alignment",
             f"current chainage mapped onto the baseline's through {len(common)} common masts "
@@ -80,7 +80,7 @@ def align(base: AnalysedRun, cur: AnalysedRun, notes: list[dict]) -> Alignment:
     return Alignment("masts", len(common), offset, xc, xb)
 
 
-def _profile(run: AnalysedRun, mapping: Alignment | None) -> dict[int, float]:
+def stagger_profile(run: AnalysedRun, mapping: Alignment | None) -> dict[int, float]:
     """Line-frame stagger: mean per 2 m bin of (mapped) chainage, valid rows only."""
     return scan_results(run, profile_bin_m=PROFILE_BIN_M, mapping=mapping)["profile"]
 

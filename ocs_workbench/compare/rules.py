@@ -97,7 +97,7 @@ def parse_tolerances(specs: list[str] | None) -> dict[str, Tolerance]:
 # --------------------------------------------------------------------------- statistics
 
 
-def _note(level: str, where: str, message: str) -> dict[str, Any]:
+def note(level: str, where: str, message: str) -> dict[str, Any]:
     return {"level": level, "group": "inputs", "where": where, "what": "note", "message": message}
 
 
@@ -267,7 +267,7 @@ def _profile_stat(pb: dict[int, float], pc: dict[int, float], lo: float, hi: flo
     return out
 
 
-def _compare_units(
+def compare_units(
     kind: str,
     base_rows: list[dict],
     cur_rows: list[dict],

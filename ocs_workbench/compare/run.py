@@ -54,7 +54,7 @@ from .. import __version__
 from ..detect.kinds import BELOW_KINDS
 from ..errors import InputDataError, UsageError
 from ..io.outputs import AnalysedRun, load_run
-from .align import Alignment, _profile, align, compare_events
+from .align import Alignment, align, compare_events, stagger_profile
 from .output import comparison_json, format_table, junit_threshold, junit_xml, write_junit
 from .rules import (
     DEFAULT_TOLERANCES,
@@ -64,10 +64,10 @@ from .rules import (
     PROFILE_BIN_M,
     STAT_CHECK,
     Tolerance,
-    _compare_units,
-    _note,
     compare_stat,
+    compare_units,
     level_index,
+    note,
     parse_tolerances,
 )
 
@@ -131,24 +131,9 @@ def _threshold_diffs(b: dict[str, Any], c: dict[str, Any]) -> list[str]:
     return diffs
 
 
-def compare_runs(
-    base: AnalysedRun,
-    cur: AnalysedRun,
-    *,
-    fail_on: str = "regression",
-    chainage_tol_m: float = 10.0,
-    worsen_pct: float = 10.0,
-    tolerances: dict[str, Tolerance] | None = None,
-    noise_k: float = 4.0,
-    allow_different_lines: bool = False,
-    profiles: bool = True,
-) -> dict[str, Any]:
-    """Compare two analysed runs; returns the machine-readable comparison (see module doc)."""
-    if fail_on not in FAIL_LEVELS:
-        raise UsageError(f"--fail-on: must be one of {', '.join(FAIL_LEVELS)}, got {fail_on!r}")
-    if not (chainage_tol_m >= 0 and worsen_pct >= 0 and noise_k >= 0):
-        raise UsageError("compare: chainage tolerance, worsen percentage and noise factor must be >= 0")
-    tolerances = dict(DEFAULT_TOLERANCES if tolerances is None else tolerances)
+def _input_notes(base: AnalysedRun, cur: AnalysedRun, allow_different_lines: bool) -> list[dict[str, Any]]:
+    """Notes on what the two runs share: line, thresholds, section length (a different line
+    refused unless ``allow_different_lines``)."""
     notes: list[dict[str, Any]] = []
     if base.line and cur.line and base.line != cur.line:
         if not allow_different_lines:
@@ -156,55 +141,29 @@ def compare_runs(
                 f"{cur.summary_path}: line {cur.line!r} is not the baseline's line {base.line!r} "
                 "(ocsw.line metadata); use --allow-different-lines to compare anyway"
             )
-        notes.append(_note("warning", "line", f"different lines compared: {base.line} vs {cur.line}"))
+        notes.append(note("warning", "line", f"different lines compared: {base.line} vs {cur.line}"))
     elif not (base.line and cur.line):
-        notes.append(_note("info", "line", "ocsw.line metadata missing in one or both runs: line not checked"))
+        notes.append(note("info", "line", "ocsw.line metadata missing in one or both runs: line not checked"))
     diffs = _threshold_diffs(base.summary.get("thresholds") or {}, cur.summary.get("thresholds") or {})
     if diffs:
-        notes.append(_note("warning", "thresholds", "thresholds or filters differ: " + "; ".join(diffs)))
+        notes.append(note("warning", "thresholds", "thresholds or filters differ: " + "; ".join(diffs)))
     lb = ((base.summary.get("header") or {}).get("config") or {}).get("sections", {}).get("length_m")
     lc = ((cur.summary.get("header") or {}).get("config") or {}).get("sections", {}).get("length_m")
     if lb is not None and lc is not None and lb != lc:
         notes.append(
-            _note(
+            note(
                 "warning",
                 "sections",
                 f"section lengths differ ({lb} m vs {lc} m): only sections with the same bounds are compared",
             )
         )
-    mapping = align(base, cur, notes)
-    mirrored = base.direction != cur.direction
-    if mirrored:
-        notes.append(
-            _note(
-                "info",
-                "direction",
-                "runs in opposite directions: statistics compare |stagger|; the stagger "
-                "profile is mirrored into the line frame",
-            )
-        )
-    band = (base.summary.get("force") or {}).get("band_hz") or [0.0, 20.0]
-    ctx = {
-        "band_hz": float(band[1]),
-        "fs_b": base.fs_hz,
-        "fs_c": cur.fs_hz,
-        "noise_k": noise_k,
-        "limits": (base.summary.get("thresholds") or {}).get("limits") or {},
-    }
-    prof = (_profile(base, None), _profile(cur, mapping)) if profiles else None
-    if prof is not None and (not prof[0] or not prof[1]):
-        prof = None
-    sections = _compare_units("section", base.sections, cur.sections, tolerances, ctx, prof)
-    spans = _compare_units("span", base.spans, cur.spans, tolerances, ctx, prof) if base.spans and cur.spans else []
-    if bool(base.spans) != bool(cur.spans):
-        notes.append(_note("info", "spans", "only one run was analysed with a mast table: spans not compared"))
-    if not any(s["stats"] for s in sections) and not any(s["stats"] for s in spans):
-        rb, rc = base.chainage_range_m, cur.chainage_range_m
-        raise InputDataError(
-            f"{cur.summary_path}: the runs share no section or span (baseline {rb[0]:.0f}–{rb[1]:.0f} m, "
-            f"current {rc[0]:.0f}–{rc[1]:.0f} m)"
-        )
-    events = compare_events(base.events, cur.events, mapping, chainage_tol_m, worsen_pct)
+    return notes
+
+
+def _findings(
+    notes: list[dict[str, Any]], sections: list[dict], spans: list[dict], events: list[dict]
+) -> list[dict[str, Any]]:
+    """Every note, section/span statistic and event whose level is not ``ok``, as findings."""
     findings = list(notes)
     for group, units in (("sections", sections), ("spans", spans)):
         for u in units:
@@ -229,6 +188,62 @@ def compare_runs(
                     "message": e["reason"],
                 }
             )
+    return findings
+
+
+def compare_runs(
+    base: AnalysedRun,
+    cur: AnalysedRun,
+    *,
+    fail_on: str = "regression",
+    chainage_tol_m: float = 10.0,
+    worsen_pct: float = 10.0,
+    tolerances: dict[str, Tolerance] | None = None,
+    noise_k: float = 4.0,
+    allow_different_lines: bool = False,
+    profiles: bool = True,
+) -> dict[str, Any]:
+    """Compare two analysed runs; returns the machine-readable comparison (see module doc)."""
+    if fail_on not in FAIL_LEVELS:
+        raise UsageError(f"--fail-on: must be one of {', '.join(FAIL_LEVELS)}, got {fail_on!r}")
+    if not (chainage_tol_m >= 0 and worsen_pct >= 0 and noise_k >= 0):
+        raise UsageError("compare: chainage tolerance, worsen percentage and noise factor must be >= 0")
+    tolerances = dict(DEFAULT_TOLERANCES if tolerances is None else tolerances)
+    notes = _input_notes(base, cur, allow_different_lines)
+    mapping = align(base, cur, notes)
+    mirrored = base.direction != cur.direction
+    if mirrored:
+        notes.append(
+            note(
+                "info",
+                "direction",
+                "runs in opposite directions: statistics compare |stagger|; the stagger "
+                "profile is mirrored into the line frame",
+            )
+        )
+    band = (base.summary.get("force") or {}).get("band_hz") or [0.0, 20.0]
+    ctx = {
+        "band_hz": float(band[1]),
+        "fs_b": base.fs_hz,
+        "fs_c": cur.fs_hz,
+        "noise_k": noise_k,
+        "limits": (base.summary.get("thresholds") or {}).get("limits") or {},
+    }
+    prof = (stagger_profile(base, None), stagger_profile(cur, mapping)) if profiles else None
+    if prof is not None and (not prof[0] or not prof[1]):
+        prof = None
+    sections = compare_units("section", base.sections, cur.sections, tolerances, ctx, prof)
+    spans = compare_units("span", base.spans, cur.spans, tolerances, ctx, prof) if base.spans and cur.spans else []
+    if bool(base.spans) != bool(cur.spans):
+        notes.append(note("info", "spans", "only one run was analysed with a mast table: spans not compared"))
+    if not any(s["stats"] for s in sections) and not any(s["stats"] for s in spans):
+        rb, rc = base.chainage_range_m, cur.chainage_range_m
+        raise InputDataError(
+            f"{cur.summary_path}: the runs share no section or span (baseline {rb[0]:.0f}–{rb[1]:.0f} m, "
+            f"current {rc[0]:.0f}–{rc[1]:.0f} m)"
+        )
+    events = compare_events(base.events, cur.events, mapping, chainage_tol_m, worsen_pct)
+    findings = _findings(notes, sections, spans, events)
     findings.sort(key=lambda f: -level_index(f["level"]))
     counts = {lev: sum(f["level"] == lev for f in findings) for lev in LEVELS[1:]}
     worst = max((f["level"] for f in findings), key=level_index, default="ok")

@@ -1,31 +1,12 @@
-"""The Rerun recording ``<stem>.rrd`` (contract §4).
+"""The Rerun recording ``<stem>.rrd`` (``docs/data-format.md``).
 
-Only ``recording.py`` and ``recording_layout.py`` (blueprint, styles, plan view) import rerun;
-``recording_data.py`` and ``recording_windows.py`` decide, in numpy, what is sent at which rate.
+Only :mod:`ocs_workbench.recording` imports rerun; :mod:`.data`, :mod:`.cells` and :mod:`.windows`
+decide, in numpy, what is sent at which rate.
 Everything goes through an explicit :class:`rerun.RecordingStream` in strict mode, as whole
 columns (``send_columns``, one chunk per call), on two timelines: ``time`` (duration, integer ns
 since run start) and ``chainage`` (sequence, integer mm).
 
-===============================  ==========================================================================
-entity                           content
-===============================  ==========================================================================
-``strip/head``                   frame (spring-base) line and fitted strip underside (line strips), measured
-                                 underside at the lasers (points), contact force (arrow ending at the
-                                 contact point); ``shape_hz`` frames/s, full rate around alarms
-``strip/contact``                the contact point on the strip
-``series/force/contact``         wide-band min, wide-band max, 0–20 Hz mean per cell, N (MinMax aggregation)
-``series/force/detail``          wide-band force at full rate around alarms, N
-``series/accel/max``             largest strip acceleration, max per cell, m/s² (MinMax aggregation)
-``series/accel/detail``          the same at full rate around alarms, m/s²
-``series/stagger/position``      contact position across the strip (stagger), m
-``series/height/wire``           contact-wire height above rail, m
-``series/speed/speed``           vehicle speed, km/h (``vehicle_hz``)
-``series/<plot>/limits``         the thresholds of ``[detection]`` as lines
-``series/<plot>/alarms``         alarms as markers on their series, at their peak
-``log/alarms``, ``log/quality``  one text-log row per event at its peak, level from its severity
-``plan/...``                     plan view along chainage: ``track``, ``stagger`` (zig-zag), ``masts``,
-                                 ``alarms`` (static, written at close); ``vehicle`` (``vehicle_hz``)
-===============================  ==========================================================================
+The entities, their archetypes and rates are the table :data:`~.entities.ENTITIES`.
 
 The strip view is in the head frame's reference: heights relative to the frame's centre b0,
 multiplied by ``deflection_scale`` and drawn screen-down (2D views have y down); x is true scale.
@@ -70,19 +51,16 @@ from ..io.atomic import AtomicFile
 from ..io.masts import Masts
 from ..model.response import build_model
 from . import columns as col
+from .cells import SERIES_FIELDS, CellStream, envelope_cells, smooth_cells
 from .data import (
     LEVELS,
     MARKER_PLOT,
-    SERIES_FIELDS,
-    CellStream,
     RecordingBlock,
     RecordingHeader,
     RecordingOptions,
-    envelope_cells,
     event_text,
     flatten,
     marker_value,
-    smooth_cells,
     strip_frames,
 )
 from .layout import blueprint, plan_view, static_styles
