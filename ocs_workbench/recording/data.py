@@ -37,6 +37,7 @@ from ..config import Config
 from ..detect.events import Event
 from ..detect.kinds import KINDS, kind
 from ..estimate.estimator import fitted_shape
+from ..rows import true_runs
 
 __all__ = [
     "BLOCK_FIELDS",
@@ -364,9 +365,8 @@ def flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
 def split_finite(x: np.ndarray, y: np.ndarray, max_points: int = 50_000) -> list[np.ndarray]:
     """Polylines of the finite stretches of (x, y), each at most ``max_points`` long."""
     ok = np.isfinite(x) & np.isfinite(y)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
     out = []
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
+    for a, b in zip(*true_runs(ok), strict=True):
         for s in range(a, b, max_points):
             e = min(b, s + max_points + 1)
             if e - s >= 2:

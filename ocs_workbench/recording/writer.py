@@ -50,6 +50,7 @@ from ..detect.kinds import ALARM_KINDS
 from ..io.atomic import AtomicFile
 from ..io.masts import Masts
 from ..model.response import build_model
+from ..rows import time_gaps
 from . import columns as col
 from .cells import SERIES_FIELDS, CellStream, envelope_cells, smooth_cells
 from .data import (
@@ -407,7 +408,7 @@ class RecordingWriter:
         if rows is not None:
             self.stats["full_rate_rows"] += rows.n
             t, c = rows.time_s, rows.chainage_m
-            ends = np.append(np.flatnonzero(np.diff(t) > 1.5 * dt), rows.n - 1)
+            ends = np.append(time_gaps(t, dt), rows.n - 1)
             src = np.insert(np.arange(rows.n), ends + 1, ends)  # each window's last row again, as a break
             brk = np.zeros(len(src), bool)
             brk[ends + 1 + np.arange(len(ends))] = True
