@@ -1,7 +1,7 @@
 """Inline-SVG plots for the offline HTML report: no plotting library, no network, crisp at any zoom.
 
 Long series arrive as min/max envelopes over ~2000 chainage bins
-(:class:`ocs_workbench.sinks.report.Binned`), so a plot of an hour at 5 kHz stays small and never
+(:class:`ocs_workbench.report.data.Binned`), so a plot of an hour at 5 kHz stays small and never
 hides a peak. Each panel is one
 ``<svg>`` element with a ``<title>``, axes, limit lines and a legend; markers carry ``<title>``
 tooltips.
