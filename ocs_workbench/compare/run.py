@@ -39,8 +39,8 @@ Levels (:data:`LEVELS`, lowest first) — every finding gets one:
 ``--fail-on LEVEL`` (``never`` | ``info`` | ``warning`` | ``regression`` | ``critical``): exit 1
 when any finding is at or above LEVEL (``never``: always 0).
 
-The code is split: :mod:`.compare_rules` (levels, tolerances, statistics), :mod:`.compare_align`
-(alignment, the stagger profile, event matching) and :mod:`.compare_output` (JSON, JUnit, table);
+The code is split: :mod:`.rules` (levels, tolerances, statistics), :mod:`.align`
+(alignment, the stagger profile, event matching) and :mod:`.output` (JSON, JUnit, table);
 this module runs the comparison and re-exports the public names.
 """
 

@@ -43,7 +43,7 @@ def candidate_peaks(block: RecordingBlock, cfg: Config) -> list[tuple[float, flo
 
 
 #: What each buffer keeps of a row: the series windows only the wide-band force and the
-#: acceleration, the strip windows what :func:`~.recording_data.strip_frames` draws from.
+#: acceleration, the strip windows what :func:`~.data.strip_frames` draws from.
 SERIES_WINDOW_FIELDS = ("time_s", "chainage_m", "contact_force_N", "accel_max_m_s2", "valid")
 SHAPE_WINDOW_FIELDS = (
     "time_s", "chainage_m", "contact_force_N", "valid", "force_raw_N", "position_raw_m", "frame_line_m",
@@ -53,7 +53,7 @@ SHAPE_WINDOW_FIELDS = (
 
 class WindowRows:
     """Rows picked from the blocks, in time order: the fields a :class:`WindowBuffer` keeps, as
-    attributes named as in :class:`~.recording_data.RecordingBlock` (which it stands in for)."""
+    attributes named as in :class:`~.data.RecordingBlock` (which it stands in for)."""
 
     def __init__(self, columns: dict[str, np.ndarray]) -> None:
         self.columns = columns
@@ -151,7 +151,7 @@ class WindowBuffer:
     A window that starts before its block is completed from the previous block's tail, one that
     ends after it from the following blocks. At most ``max_rows`` rows are held: beyond that the
     windows of the smallest exceedance are dropped. Only ``fields`` of the rows are kept (all of
-    :class:`~.recording_data.RecordingBlock` by default). With ``spill_dir`` the rows wait in an
+    :class:`~.data.RecordingBlock` by default). With ``spill_dir`` the rows wait in an
     unnamed temporary file in that directory instead of memory (the budgets grow with the run's
     length up to their cap, and so would the memory); call :meth:`close` when done.
     """
