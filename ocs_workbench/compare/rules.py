@@ -10,12 +10,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
-from .report_data import STATISTICS
+from ..report.data import STATISTICS
 
 LEVELS = ("ok", "info", "warning", "regression", "critical")
 FAIL_LEVELS = ("never", "info", "warning", "regression", "critical")
-#: Event kinds whose peak is a minimum (worse = further below the threshold).
-BELOW_KINDS = ("height_low",)
 #: Section/span check that belongs to each statistic (``checks`` in the summary).
 STAT_CHECK = {
     "mean_N": "mean_force",
@@ -99,7 +97,7 @@ def parse_tolerances(specs: list[str] | None) -> dict[str, Tolerance]:
 # --------------------------------------------------------------------------- statistics
 
 
-def _note(level: str, where: str, message: str) -> dict[str, Any]:
+def note(level: str, where: str, message: str) -> dict[str, Any]:
     return {"level": level, "group": "inputs", "where": where, "what": "note", "message": message}
 
 
@@ -269,7 +267,7 @@ def _profile_stat(pb: dict[int, float], pc: dict[int, float], lo: float, hi: flo
     return out
 
 
-def _compare_units(
+def compare_units(
     kind: str,
     base_rows: list[dict],
     cur_rows: list[dict],

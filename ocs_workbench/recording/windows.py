@@ -1,8 +1,8 @@
 """Full rate around alarms, for a streamed analysis (pure numpy).
 
 Alarms are final only when the run is complete, so while the blocks pass, the rows around every
-*candidate* peak (a valid row past a ``[detection]`` threshold, the extreme of its run: the row
-:mod:`~ocs_workbench.detect.events` names as the peak) are kept in a :class:`WindowBuffer`. When the
+*candidate* peak (the peak of an alarm run the block's own detector,
+:func:`~ocs_workbench.detect.events.detect_alarms_block`, finds) are kept in a :class:`WindowBuffer`. When the
 ranked events arrive, the windows of the alarms are taken from it within a row budget.
 """
 
@@ -17,48 +17,33 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..config import Config
-from ..detect.events import ALARM_KINDS, Event
-from .recording_data import BLOCK_FIELDS, RecordingBlock
+from ..detect.events import Event, alarm_peaks, detect_alarms_block
+from ..detect.kinds import ALARM_KINDS
+from .data import BLOCK_FIELDS, RecordingBlock
 
 __all__ = ["SERIES_WINDOW_FIELDS", "SHAPE_WINDOW_FIELDS", "WindowBuffer", "WindowRows", "candidate_peaks"]
 
 
 def candidate_peaks(block: RecordingBlock, cfg: Config) -> list[tuple[float, float]]:
-    """Rows that may become an alarm's peak: for every run of consecutive valid rows past a
-    ``[detection]`` threshold, its extreme (the row :mod:`~ocs_workbench.detect.events` would
-    name as the peak).
+    """Rows that may become an alarm's peak: the peaks of this block's alarm runs, as
+    :func:`~ocs_workbench.detect.events.detect_alarms_block` finds them (the same detector).
 
     Returns
     -------
     list of (time_s, ratio)
         Peak time (s) and how far past the threshold (≥ 1; contact loss: 2), in time order.
     """
-    det = cfg.detection
-    ok = block.valid
-    accel, force, stagger = block.accel_max_m_s2, block.contact_force_N, np.abs(block.contact_position_m)
-    height, raw = block.wire_height_m, block.force_raw_N
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # (key whose max is the peak, rows past the threshold, exceedance ratio of the key)
-        tests = [
-            (accel, accel > det.hard_spot_accel_m_s2, lambda v: v / det.hard_spot_accel_m_s2),
-            (force, force > det.force_high_N, lambda v: v / det.force_high_N),
-            (stagger, stagger > det.stagger_max_m, lambda v: v / det.stagger_max_m),
-            (height, height > det.height_max_m, lambda v: v / det.height_max_m),
-            (-height, height < det.height_min_m, lambda v: det.height_min_m / max(-v, 1e-9)),
-            (-raw, raw <= det.contact_loss_force_N, lambda v: 2.0),
-        ]
-    out = []
-    for key, hit, ratio in tests:
-        mask = np.concatenate([[False], ok & hit, [False]])
-        edges = np.flatnonzero(np.diff(mask.astype(np.int8)))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            i = a + int(np.argmax(key[a:b]))
-            out.append((float(block.time_s[i]), float(ratio(key[i]))))
-    return sorted(out)
+    raw = detect_alarms_block(
+        cfg, row_offset=0, chainage_m=block.chainage_m, time_s=block.time_s, valid=block.valid,
+        contact_force_N=block.contact_force_N, force_raw_N=block.force_raw_N,
+        contact_position_m=block.contact_position_m, wire_height_m=block.wire_height_m,
+        accel_max_m_s2=block.accel_max_m_s2,
+    )  # fmt: skip
+    return alarm_peaks(raw)
 
 
 #: What each buffer keeps of a row: the series windows only the wide-band force and the
-#: acceleration, the strip windows what :func:`~.recording_data.strip_frames` draws from.
+#: acceleration, the strip windows what :func:`~.data.strip_frames` draws from.
 SERIES_WINDOW_FIELDS = ("time_s", "chainage_m", "contact_force_N", "accel_max_m_s2", "valid")
 SHAPE_WINDOW_FIELDS = (
     "time_s", "chainage_m", "contact_force_N", "valid", "force_raw_N", "position_raw_m", "frame_line_m",
@@ -68,7 +53,7 @@ SHAPE_WINDOW_FIELDS = (
 
 class WindowRows:
     """Rows picked from the blocks, in time order: the fields a :class:`WindowBuffer` keeps, as
-    attributes named as in :class:`~.recording_data.RecordingBlock` (which it stands in for)."""
+    attributes named as in :class:`~.data.RecordingBlock` (which it stands in for)."""
 
     def __init__(self, columns: dict[str, np.ndarray]) -> None:
         self.columns = columns
@@ -81,7 +66,7 @@ class WindowRows:
         return len(self.columns["time_s"])
 
 
-class _Part:
+class Part:
     """Consecutive rows of one window: in memory (``columns``) or at ``offset`` of the spill file."""
 
     __slots__ = ("columns", "n", "offset")
@@ -90,7 +75,7 @@ class _Part:
         self.n, self.offset, self.columns = n, offset, columns
 
 
-class _PartStore:
+class PartStore:
     """Where the rows of a :class:`WindowBuffer` wait: in memory, or, with ``directory``, in an
     unnamed temporary file there (removed when closed, or by the system if the process dies), so
     that memory holds only the parts' places. A part is its fields one after the other."""
@@ -106,7 +91,7 @@ class _PartStore:
         self._layout: list[tuple[str, np.dtype, tuple[int, ...], int]] = []  # name, dtype, row shape, row bytes
         self.row_bytes = 0
 
-    def put(self, columns: dict[str, np.ndarray]) -> _Part:
+    def put(self, columns: dict[str, np.ndarray]) -> Part:
         """Keep rows (views are fine: they are copied or written here)."""
         n = len(columns["time_s"])
         if not self._layout:
@@ -114,17 +99,17 @@ class _PartStore:
                             for k, v in columns.items()]  # fmt: skip
             self.row_bytes = sum(lay[3] for lay in self._layout)
         if self.directory is None:
-            return _Part(n, columns={k: np.array(v) for k, v in columns.items()})
+            return Part(n, columns={k: np.array(v) for k, v in columns.items()})
         if self._file is None:
             self._file = tempfile.TemporaryFile(prefix=".ocsw-windows-", dir=self.directory)
-        part = _Part(n, offset=self.size)
+        part = Part(n, offset=self.size)
         self._file.seek(self.size)
         for name, dtype, _, _ in self._layout:
             self._file.write(np.ascontiguousarray(columns[name], dtype).data)
         self.size += n * self.row_bytes
         return part
 
-    def get(self, part: _Part, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    def get(self, part: Part, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         """Fields ``names`` (default: all) of a part."""
         if part.columns is not None:
             return part.columns if names is None else {k: part.columns[k] for k in names}
@@ -138,7 +123,7 @@ class _PartStore:
             pos += part.n * row_bytes
         return out
 
-    def compact(self, live: Sequence[_Part]) -> None:
+    def compact(self, live: Sequence[Part]) -> None:
         """Copy the ``live`` parts to a new file when the dropped ones take most of this one."""
         live_bytes = sum(p.n for p in live) * self.row_bytes
         if self._file is None or self.size <= max(2 * live_bytes, self.COMPACT_MIN_BYTES):
@@ -166,7 +151,7 @@ class WindowBuffer:
     A window that starts before its block is completed from the previous block's tail, one that
     ends after it from the following blocks. At most ``max_rows`` rows are held: beyond that the
     windows of the smallest exceedance are dropped. Only ``fields`` of the rows are kept (all of
-    :class:`~.recording_data.RecordingBlock` by default). With ``spill_dir`` the rows wait in an
+    :class:`~.data.RecordingBlock` by default). With ``spill_dir`` the rows wait in an
     unnamed temporary file in that directory instead of memory (the budgets grow with the run's
     length up to their cap, and so would the memory); call :meth:`close` when done.
     """
@@ -182,7 +167,7 @@ class WindowBuffer:
         #: [t_peak, t_from, t_to, ratio, parts]
         self.windows: list[list[Any]] = []
         self._tail: dict[str, np.ndarray] | None = None
-        self._store = _PartStore(spill_dir)
+        self._store = PartStore(spill_dir)
 
     @property
     def n_rows(self) -> int:
@@ -205,7 +190,7 @@ class WindowBuffer:
         self._tail = None
         self._store.close()
 
-    def _keep(self, src: Any, a: int, b: int) -> _Part:
+    def _keep(self, src: Any, a: int, b: int) -> Part:
         return self._store.put({name: getattr(src, name)[a:b] for name in self.fields})
 
     def push(self, block: RecordingBlock, peaks: Sequence[tuple[float, float]]) -> None:
@@ -249,7 +234,7 @@ class WindowBuffer:
         of the held rows are joined; the picked rows are gathered part by part (so the memory
         this takes is that of the rows returned, not of all rows held).
         """
-        parts: list[_Part] = [p for w in self.windows for p in w[4]]
+        parts: list[Part] = [p for w in self.windows for p in w[4]]
         if not parts:
             return None
         times = np.concatenate([self._store.get(p, ("time_s",))["time_s"] for p in parts])
@@ -273,7 +258,7 @@ class WindowBuffer:
             return None
         return WindowRows(self._gather(parts, order[mask]))
 
-    def _gather(self, parts: Sequence[_Part], index: np.ndarray) -> dict[str, np.ndarray]:
+    def _gather(self, parts: Sequence[Part], index: np.ndarray) -> dict[str, np.ndarray]:
         """Rows ``index`` of the parts laid end to end, read part by part."""
         starts = np.cumsum([0] + [p.n for p in parts])
         which = np.searchsorted(starts, index, side="right") - 1
