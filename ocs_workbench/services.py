@@ -14,7 +14,7 @@ from .config import Config, load_config
 from .errors import UsageError
 from .io.atomic import ensure_out_dir
 from .io.outputs import output_paths
-from .io.reader import peek_run
+from .io.reader import open_run
 from .pipeline import AnalysisResult, Progress, analyze
 from .sinks.outputs import finish_outputs, output_sinks
 
@@ -38,12 +38,12 @@ def analyze_to_outputs(
 ) -> tuple[AnalysisResult, dict[str, Path]]:
     """Analyse a run streaming, writing every output into ``out_dir`` as ``<stem>.*``
     (``threads``: see :func:`~ocs_workbench.pipeline.analyze`)."""
-    peek_run(run_path, config)  # a bad input fails before anything is created
-    out = ensure_out_dir(out_dir)
-    paths = output_paths(out, stem or Path(run_path).stem)
-    sinks = output_sinks(paths, recording)
-    result = analyze(run_path, config, masts=masts, progress=progress, block_rows=block_rows, keep_rows=False,
-                     sinks=sinks, threads=threads)  # fmt: skip
+    with open_run(run_path, config) as reader:  # a bad input fails before anything is created
+        out = ensure_out_dir(out_dir)
+        paths = output_paths(out, stem or Path(run_path).stem)
+        sinks = output_sinks(paths, recording)
+        result = analyze(reader, config, masts=masts, progress=progress, block_rows=block_rows, keep_rows=False,
+                         sinks=sinks, threads=threads)  # fmt: skip
     return result, finish_outputs(result, paths, recording)
 
 

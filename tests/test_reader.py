@@ -20,7 +20,6 @@ from ocs_workbench.io.reader import (
     inspect_schema,
     iter_run_blocks,
     open_run,
-    peek_run,
     read_run,
     write_run,
 )
@@ -515,7 +514,6 @@ def test_reader_opens_the_file_once(tmp_path, default_config, monkeypatch):
     assert [b.row_offset for b in blocks] == [0, 1000, 2000, 3000, 4000, 5000]
     np.testing.assert_array_equal(np.concatenate([b.laser_range_m for b in blocks]), whole.laser_range_m)
     np.testing.assert_array_equal(np.concatenate([b.chainage_m for b in blocks]), whole.chainage_m)
-    assert peek_run(path, default_config) == header
 
 
 def test_reader_closes_its_file_on_a_bad_schema(tmp_path, paper_config, monkeypatch):

@@ -5,8 +5,8 @@ per roof laser (range in mm; the names come from the config). :func:`open_run` o
 and keeps it open: the schema is checked from the footer, the header (rows, extent, sampling
 rate) read from the first and last row groups, the SHA-256 computed on demand from the same open
 file, and the data read whole (:meth:`RunReader.read`) or as contiguous blocks of rows in
-bounded memory (:meth:`RunReader.blocks`). :func:`read_run`, :func:`iter_run_blocks` and
-:func:`peek_run` are one-call conveniences over it.
+bounded memory (:meth:`RunReader.blocks`). :func:`read_run` and :func:`iter_run_blocks` are
+one-call conveniences over it.
 
 The data objects and constants live in :mod:`ocs_workbench.io.run`, the schema checks in
 :mod:`ocs_workbench.io.schema`, the value checks in :mod:`ocs_workbench.io.validate` and the
@@ -60,7 +60,6 @@ __all__ = [
     "inspect_schema",
     "iter_run_blocks",
     "open_run",
-    "peek_run",
     "read_run",
     "write_run",
 ]
@@ -265,12 +264,6 @@ def iter_run_blocks(
 def _owned_blocks(reader: RunReader, block_rows: int) -> Iterator[Run]:
     with reader:
         yield from reader.blocks(block_rows)
-
-
-def peek_run(path: str | os.PathLike[str], config: Config) -> RunHeader:
-    """Check the schema and the first and last row groups; the :class:`RunHeader` (file closed)."""
-    with RunReader(path, config) as reader:
-        return reader.header
 
 
 def derived_speed_kmh(time_s: np.ndarray, chainage_m: np.ndarray) -> np.ndarray:
