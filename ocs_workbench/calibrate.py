@@ -13,7 +13,7 @@ with ``G`` the static Green's function of the FE strip model
 10 % of each stiffness and 10 mm of each position), reports each parameter with its standard
 error and the residuals, and warns about the parameter combinations the holds cannot identify.
 
-Design choices (see also ``notes/physics.md``):
+Design choices (see also ``docs/method.md#calibration``):
 
 - **The model, well conditioned.** Statically the strip on two springs is a rigid body on the
   springs (reactions are statically determinate) plus the beam pinned at the spring nodes, so
@@ -24,7 +24,7 @@ Design choices (see also ``notes/physics.md``):
   fit 10 mm from the answer. The Jacobian is analytic in EI and k, central differences (0.1 mm)
   in the support positions. Each hold's own position is a load point (exact, no interpolation).
 - **Settled samples only.** The strip rings on its 7–8 Hz heave mode after each load change;
-  averaging a window that still rings biases the fit (physics notes: 1.5 % / 6 mm with 0.2 s
+  averaging a window that still rings biases the fit (docs/method.md: 1.5 % / 6 mm with 0.2 s
   ramps). Each hold's first ``settle_s`` seconds are skipped: by default
   ``max(0.3 s, 5 / (ζ·ω_heave))`` of the *nominal* model (five decay time constants of the
   slowest mode: 3.7 s for ``configs/default.toml``). A hold too short for that keeps its last

@@ -4,7 +4,7 @@
 from a mapping. Unknown keys are rejected with the nearest valid key suggested, and every value
 is type- and range-checked with the file, section and key in the message.
 
-Note on ``[sensors] frame``: the contract uses ``frame = "measured"`` for the mode and
+Note on ``[sensors] frame``: docs/data-format.md#sensors uses ``frame = "measured"`` for the mode and
 ``[[sensors.frame]]`` for the frame lasers, which TOML cannot hold in one file (one key cannot be
 both). Both spellings are accepted: a string ``frame`` is the mode (frame lasers then go in
 ``[[sensors.frame_laser]]``); an array of tables ``[[sensors.frame]]`` is the frame lasers and

@@ -1,7 +1,7 @@
 """One exception family for the workbench, and the one map from exceptions to exit codes.
 
 Every error subclasses both :class:`OcsError` and the matching builtin, so library callers can
-catch ``ValueError`` and the CLI can map any :class:`OcsError` to the contract's exit code.
+catch ``ValueError`` and the CLI can map any :class:`OcsError` to the exit code of docs/data-format.md#exit-codes.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable
 
-#: Exit codes of the command contract (contract §3).
+#: Exit codes of the commands (docs/data-format.md#exit-codes).
 EXIT_OK = 0
 EXIT_ALARM = 1
 EXIT_USAGE = 2
@@ -45,7 +45,7 @@ class InputDataError(OcsError, ValueError):
 
 
 class SchemaError(InputDataError):
-    """The run's schema does not match the contract or the config (exit 3)."""
+    """The run's schema does not match docs/data-format.md#input or the config (exit 3)."""
 
 
 class OutputError(OcsError, OSError):
@@ -71,7 +71,7 @@ class Terminated(KeyboardInterrupt):
 
 
 def exit_code_for(exc: BaseException) -> int:
-    """Map an exception to the contract's exit code: 143 terminated, 130 interrupted, an
+    """Map an exception to the exit code of docs/data-format.md#exit-codes: 143 terminated, 130 interrupted, an
     :class:`OcsError`'s own code, 4 for anything unexpected."""
     if isinstance(exc, Terminated):
         return EXIT_TERMINATED

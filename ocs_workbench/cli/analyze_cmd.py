@@ -14,7 +14,7 @@ FAIL_LEVELS = ("never", *SEVERITIES)
 
 
 def analyze(
-    run: Path = typer.Argument(..., help="Track-run Parquet file (contract §1)."),
+    run: Path = typer.Argument(..., help="Track-run Parquet file (docs/data-format.md#input)."),
     config: Path = typer.Option(None, "--config", "-c", help="Config TOML (default: the packaged default.toml)."),
     out_dir: Path = typer.Option(Path("recordings"), "--out-dir", "-o", help="Directory for the outputs."),
     masts: Path = typer.Option(None, "--masts", help="Mast table (CSV or Parquet: mast_id, chainage_m)."),

@@ -13,7 +13,7 @@ from .common import cli_errors, info
 
 
 def calibrate(
-    run: Path = typer.Argument(..., help="Lab or depot run (Parquet, contract §1) of static holds on a fixed frame."),
+    run: Path = typer.Argument(..., help="Lab or depot run (track-run Parquet) of static holds on a fixed frame."),
     loads: Path = typer.Option(
         ..., "--loads", "-l", help="Holds CSV: start_s, end_s, force_N, x_m (one row per hold; other columns ignored)."
     ),

@@ -17,7 +17,7 @@ STATE = {"debug": False, "verbosity": 0}
 
 @contextlib.contextmanager
 def cli_errors() -> Iterator[None]:
-    """Turn any exception into one readable stderr line and the contract's exit code.
+    """Turn any exception into one readable stderr line and the exit code of docs/data-format.md#exit-codes.
 
     With ``--debug`` the traceback is printed too.
     """

@@ -39,7 +39,7 @@ def simulate(
         "needs a config with frame = 'fixed' and a tare_window_s.",
     ),
 ) -> None:
-    """Write a synthetic track run (contract §1) with <stem>.truth.parquet, .masts.csv and .events.json."""
+    """Write a synthetic track run (docs/data-format.md) with <stem>.truth.parquet, .masts.csv and .events.json."""
     with cli_errors():
         from ..config import load_config
         from ..data import default_config_path

@@ -1,6 +1,6 @@
 """Zero-phase band limits and derivatives: the filters every threshold is defined by.
 
-A hard-spot threshold means nothing without its filter (physics notes): the acceleration of the
+A hard-spot threshold means nothing without its filter (docs/method.md#hard-spots): the acceleration of the
 contract is the second central difference of the displacement after a zero-phase Butterworth
 low-pass of order ``order`` (default 4) at ``band_hz``. Raw second differences amplify laser
 noise by ~61 m/s² per µm at 5 kHz and are never used.

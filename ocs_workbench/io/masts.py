@@ -1,4 +1,4 @@
-"""Mast tables (CSV or Parquet with ``mast_id`` and ``chainage_m``), contract §4."""
+"""Mast tables (CSV or Parquet with ``mast_id`` and ``chainage_m``), docs/data-format.md#masts."""
 
 from __future__ import annotations
 

@@ -55,7 +55,7 @@ def output_paths(out_dir: Path, stem: str) -> dict[str, Path]:
 
 
 _ARROW_ERRORS = (OSError, ValueError, TypeError, KeyError, pa.ArrowException)
-#: Columns of ``events.csv`` a report needs (contract §4).
+#: Columns of ``events.csv`` a report needs (docs/data-format.md#events).
 REQUIRED_EVENT_COLUMNS = EVENT_COLUMNS[:10]
 _EVENT_FLOATS = (
     "chainage_start_m", "chainage_end_m", "chainage_peak_m", "time_peak_s", "peak_value", "threshold",

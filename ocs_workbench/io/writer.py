@@ -1,4 +1,4 @@
-"""Write contract-conformant run files (contract §1) for the simulator and the tests: :func:`write_run`."""
+"""Write run files as docs/data-format.md#input describes them, for the simulator and the tests (:func:`write_run`)."""
 
 from __future__ import annotations
 

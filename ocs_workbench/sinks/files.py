@@ -15,7 +15,7 @@ __all__ = ["EVENT_COLUMNS", "jsonable", "write_events", "write_json"]
 
 
 def write_events(path: Path, events: list) -> Path:
-    """``events.csv``: one row per event, the contract's columns first."""
+    """``events.csv``: one row per event, the stable columns of docs/data-format.md#events first."""
     with atomic_path(path) as tmp:
         with tmp.open("w", newline="", encoding="utf-8") as fh:
             writer = csv.DictWriter(fh, fieldnames=EVENT_COLUMNS)
