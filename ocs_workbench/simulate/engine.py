@@ -8,10 +8,10 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..estimate.filters import band_limited_acceleration
+from ..io.simulation import TRUTH_UNITS
 from .drives import LabDrive, SimSetup
 from .dynamics import FrameFollower, StripDynamics
 from .sensors import apply_dirt, heights_to_ranges_mm
-from .writer import TRUTH_UNITS
 
 
 def _blocks(setup: SimSetup) -> Iterator[dict[str, np.ndarray]]:

@@ -12,8 +12,8 @@ import numpy as np
 
 from ..config import Config
 from ..errors import UsageError, suggest
+from ..io.simulation import ParquetSink
 from .line import ForceModel, Overbridge
-from .writer import ParquetSink
 
 __all__ = ["SimOptions", "SimulatedRun"]
 

@@ -30,13 +30,13 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
+from ..io.simulation import RUN_UNITS as RUN_UNITS
+from ..io.simulation import TRUTH_UNITS as TRUTH_UNITS
+from ..io.simulation import ParquetSink
 from .drives import SimSetup
 from .engine import stream_blocks
 from .options import SimOptions, SimulatedRun
 from .setup import lab_setup, track_setup
-from .writer import RUN_UNITS as RUN_UNITS
-from .writer import TRUTH_UNITS as TRUTH_UNITS
-from .writer import ParquetSink
 
 __all__ = [
     "SimOptions",

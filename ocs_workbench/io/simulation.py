@@ -1,5 +1,6 @@
-"""The streaming Parquet sink of the simulator: the run and truth files (row group by row group,
-in a background thread) plus the masts CSV and the events JSON, each written atomically."""
+"""The simulator's streaming Parquet sink (for :mod:`ocs_workbench.simulate`): the run and truth
+files (row group by row group, in a background thread) plus the masts CSV and the events JSON,
+each written atomically."""
 
 from __future__ import annotations
 
