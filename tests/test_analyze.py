@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,56 +16,23 @@ from typer.testing import CliRunner
 
 import ocs_workbench
 from ocs_workbench.cli.main import app
-from ocs_workbench.config import load_config
 from ocs_workbench.detect.events import ALARM_KINDS
 from ocs_workbench.estimate.filters import lowpass
-from ocs_workbench.simulate import write_simulation
-
-HARD_SPOTS = [(310.0, 900.0, 0.006), (655.0, 800.0, 0.005)]
-LOSSES = [(480.0, None, 0.02)]
+from ocs_workbench.model.response import build_model, response_matrices
 
 
-@pytest.fixture(scope="module")
-def run_files(tmp_path_factory):
-    cfg = load_config("configs/default.toml")
-    out = tmp_path_factory.mktemp("run") / "line7.parquet"
-    paths = write_simulation(
-        out,
-        cfg,
-        length_m=900,
-        speed_kmh=160,
-        seed=7,
-        noise_um=3.0,
-        hard_spots=HARD_SPOTS,
-        contact_losses=LOSSES,
-        dropout_rate_hz=1.0,
-        spike_rate_hz=2.0,
-    )
-    return paths
+@pytest.fixture
+def run_files(dirty_run):
+    """The dirty 900 m run of conftest (two hard spots, a contact loss, dropouts and spikes)."""
+    return dirty_run
 
 
-@pytest.fixture(scope="module")
-def analysed(run_files, tmp_path_factory):
-    out_dir = tmp_path_factory.mktemp("out")
-    res = CliRunner().invoke(
-        app,
-        [
-            "analyze",
-            str(run_files["run"]),
-            "--config",
-            "configs/default.toml",
-            "--out-dir",
-            str(out_dir),
-            "--masts",
-            str(run_files["masts"]),
-            "--no-recording",
-        ],
-    )
-    assert res.exit_code == 0, res.output
-    return out_dir, res
+@pytest.fixture
+def analysed(dirty_outputs):
+    return dirty_outputs
 
 
-def test_outputs_follow_the_contract(analysed, run_files):
+def test_outputs_follow_the_contract(analysed, run_files, default_config):
     out_dir, _ = analysed
     results = pq.read_table(out_dir / "line7.results.parquet")
     assert results.column_names[:7] == [
@@ -94,38 +61,66 @@ def test_outputs_follow_the_contract(analysed, run_files):
         "span",
     ]
     summary = json.loads((out_dir / "line7.summary.json").read_text())
-    for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "contact_loss_pct"):
-        assert key in summary["force"]
-    assert summary["header"]["input_sha256"] and summary["header"]["software"]["ocs_workbench"]
-    assert summary["model"]["cond_D"] > 1 and len(summary["model"]["frequencies_hz"]) >= 3
+    f = summary["force"]
+    assert f["stat_max_N"] == pytest.approx(f["mean_N"] + 3 * f["std_N"], rel=1e-12)
+    assert f["stat_min_N"] == pytest.approx(f["mean_N"] - 3 * f["std_N"], rel=1e-12)
+    truth = pq.read_table(run_files["truth"], columns=["contact_force_N"]).column(0).to_numpy()
+    assert f["contact_loss_pct"] == pytest.approx(100 * np.mean(truth == 0.0), rel=0.2)  # the one 20 ms loss
+    assert summary["header"]["input_sha256"] == hashlib.sha256(run_files["run"].read_bytes()).hexdigest()
+    assert summary["header"]["software"]["ocs_workbench"] == ocs_workbench.__version__
+    model = build_model(default_config)
+    assert summary["model"]["cond_D"] == pytest.approx(response_matrices(model, default_config.sensors.laser_x_m).cond)
+    np.testing.assert_allclose(summary["model"]["frequencies_hz"], model.frequencies_hz[:6], rtol=1e-12)
     assert summary["thresholds"]["detection"]["accel_band_hz"] == 200.0
-    assert summary["coverage"]["valid_pct"] > 99.0
+    assert summary["coverage"]["valid_pct"] == 100.0  # dropouts hit one laser at a time: every row solvable
     assert summary["outputs"]["results"] == "line7.results.parquet"
-    assert summary["header"]["metadata"]["ocsw.run_id"]
-    assert all(s["span"] for s in summary["spans"]) and summary["sections"]
+    assert (
+        summary["header"]["metadata"]["ocsw.run_id"]
+        == pq.read_schema(run_files["run"]).metadata[b"ocsw.run_id"].decode()
+    )
+    masts = pd.read_csv(run_files["masts"]).sort_values("chainage_m")
+    ids, at = masts.mast_id.tolist(), masts.chainage_m.tolist()
+    spans = [f"{a}-{b}" for a, b, lo, hi in zip(ids, ids[1:], at, at[1:], strict=False) if hi > 0.0 and lo < 900.0]
+    assert [s["span"] for s in summary["spans"]] == spans
+    assert [(s["chainage_start_m"], s["chainage_end_m"]) for s in summary["sections"]] == [(0.0, 1000.0)]
 
 
 def test_every_injected_event_found_and_no_false_alarm(analysed, run_files):
     out_dir, _ = analysed
     events = pd.read_csv(out_dir / "line7.events.csv", keep_default_na=False)
     alarms = events[events.kind.isin(ALARM_KINDS)]
-    for chainage, *_ in HARD_SPOTS:
+    for chainage, *_ in run_files["hard_spots"]:
         hits = alarms[(alarms.kind == "hard_spot") & ((alarms.chainage_peak_m - chainage).abs() < 10)]
         assert len(hits) == 1, (chainage, alarms)
         assert hits.span.iloc[0].startswith("M")
-    for chainage, *_ in LOSSES:
+    for chainage, *_ in run_files["losses"]:
         assert ((alarms.kind == "contact_loss") & ((alarms.chainage_peak_m - chainage).abs() < 10)).sum() == 1
-    injected = [c for c, *_ in HARD_SPOTS + LOSSES]
+    injected = [c for c, *_ in run_files["hard_spots"] + run_files["losses"]]
     for _, ev in alarms.iterrows():  # every alarm is at an injected event (force_high at a hard spot's pulse)
         assert min(abs(ev.chainage_peak_m - c) for c in injected) < 10, ev.to_dict()
+    # two hard spots (each with the force_high of its pulse) and the contact loss, nothing else
+    assert sorted(alarms.kind) == ["contact_loss", "force_high", "force_high", "hard_spot", "hard_spot"]
+    # every injected dropout is one sensor_dropout event of its laser, from its first to its last NaN sample
     truth_events = json.loads(run_files["events"].read_text())
-    assert any(e["kind"] == "dropout" for e in truth_events) and any(e["kind"] == "spike" for e in truth_events)
-    assert (events.kind == "sensor_dropout").sum() >= 1 and (
-        events.severity[events.kind == "sensor_dropout"] == "info"
-    ).all()
+    drops = sorted((e["column"], e["time_start_s"], e["time_end_s"]) for e in truth_events if e["kind"] == "dropout")
+    assert len(drops) > 10
+    found = events[events.kind == "sensor_dropout"]
+    assert (found.severity == "info").all()
+    summary = json.loads((out_dir / "line7.summary.json").read_text())
+    times = pq.read_table(out_dir / "line7.results.parquet", columns=["time_s"]).column(0).to_numpy()
+    dt = np.median(np.diff(times))
+    rows = np.searchsorted(times, found.time_peak_s.to_numpy())  # a dropout's peak is its first sample
+    n_samples = np.rint(found.peak_value.to_numpy() / dt).astype(int)  # its value: its duration, n * dt
+    got = sorted(zip(found.detail, times[rows], times[rows + n_samples - 1], strict=True))
+    assert len(got) == len(drops)
+    for (col, t0, t1), (gcol, g0, g1) in zip(drops, got, strict=True):
+        assert col == gcol and g0 == pytest.approx(t0, abs=1e-9) and g1 == pytest.approx(t1, abs=1e-9), (col, t0, t1)
+    for col in summary["coverage"]["laser_dropout_samples"]:
+        samples = sum(round((e[2] - e[1]) / dt) + 1 for e in drops if e[0] == col)
+        assert summary["coverage"]["laser_dropout_samples"][col] == samples, col
 
 
-def test_frame_laser_spikes_are_reported_like_strip_laser_spikes(analysed, run_files):
+def test_frame_laser_spikes_are_reported_like_strip_laser_spikes(analysed, run_files, default_config):
     out_dir, _ = analysed
     events = pd.read_csv(out_dir / "line7.events.csv", keep_default_na=False)
     summary = json.loads((out_dir / "line7.summary.json").read_text())
@@ -137,13 +132,15 @@ def test_frame_laser_spikes_are_reported_like_strip_laser_spikes(analysed, run_f
                        + 1e-3 for d in drops)  # fmt: skip
 
     spikes = [e for e in truth if e["kind"] == "spike" and visible(e)]
-    frames = [las.column for las in load_config("configs/default.toml").sensors.frame_laser]
-    injected = {col: sum(e["column"] == col for e in spikes) for col in frames}
-    assert sum(injected.values()) > 0, "the simulated run should put spikes on the frame lasers"
+    frames = [las.column for las in default_config.sensors.frame_laser]
+    columns = [las.column for las in default_config.sensors.laser] + frames
+    injected = {col: sum(e["column"] == col for e in spikes) for col in columns}
+    assert sum(injected[col] for col in frames) > 0, "the simulated run should put spikes on the frame lasers"
     for col in frames:
         found = ((events.kind == "sensor_spike") & (events.detail == col)).sum()
         assert found == injected[col], (col, found, injected[col])
-        assert summary["coverage"]["laser_spikes_removed"][col] >= injected[col]
+    for col in columns:  # every visible spike removed, on the strip and on the frame lasers, and nothing else
+        assert summary["coverage"]["laser_spikes_removed"][col] == injected[col], col
     assert summary["estimator"]["frame_spikes_removed"] == sum(
         summary["coverage"]["laser_spikes_removed"][col] for col in frames
     )
@@ -162,12 +159,17 @@ def test_statistics_within_one_percent_of_truth(analysed, run_files):
     assert f["min_N"] == pytest.approx(p20.min(), rel=0.01, abs=1.0)
 
 
-def test_python_api_matches_the_files(analysed, run_files):
+def test_python_api_matches_the_files(analysed, run_files, dirty_analysed):
     out_dir, _ = analysed
-    result = ocs_workbench.analyze(run_files["run"], "configs/default.toml", masts=run_files["masts"])
+    result = dirty_analysed
     files = pq.read_table(out_dir / "line7.results.parquet").to_pandas()
     np.testing.assert_allclose(result.estimate.contact_force_N, files.contact_force_N, rtol=1e-12)
-    assert len(result.events) == len(pd.read_csv(out_dir / "line7.events.csv"))
+    events = pd.read_csv(out_dir / "line7.events.csv", keep_default_na=False)
+    assert [(e.kind, e.detail, e.severity) for e in result.events] == list(
+        zip(events.kind, events.detail, events.severity, strict=True)
+    )
+    np.testing.assert_allclose([e.chainage_peak_m for e in result.events], events.chainage_peak_m, rtol=1e-9)
+    np.testing.assert_allclose([e.peak_value for e in result.events], events.peak_value, rtol=1e-9)
 
 
 def test_fail_on_alarm_exits_1(run_files, tmp_path):
@@ -186,7 +188,7 @@ def _one_line_error(res, code, text):
     assert "Traceback" not in res.output
 
 
-def test_bad_inputs_through_the_cli(run_files, tmp_path):
+def test_bad_inputs_through_the_cli(run_files, tmp_path, default_toml):
     runner = CliRunner()
     res = runner.invoke(app, ["analyze", str(tmp_path / "nope.parquet"), "-o", str(tmp_path / "o")])
     _one_line_error(res, 3, "file not found")
@@ -206,7 +208,7 @@ def test_bad_inputs_through_the_cli(run_files, tmp_path):
     half.write_bytes(data[: len(data) // 2])
     _one_line_error(runner.invoke(app, ["analyze", str(half), "-o", str(tmp_path / "o")]), 3, "not a readable Parquet")
     # a config that does not match the file's columns: the nearest column is suggested
-    cfg_text = Path("configs/default.toml").read_text().replace('column = "laser_3_mm"', 'column = "laser_03_mm"')
+    cfg_text = default_toml.read_text().replace('column = "laser_3_mm"', 'column = "laser_03_mm"')
     cfg = tmp_path / "other.toml"
     cfg.write_text(cfg_text)
     res = runner.invoke(app, ["analyze", str(run_files["run"]), "-c", str(cfg), "-o", str(tmp_path / "o")])
@@ -255,16 +257,16 @@ def test_console_script_runs(tmp_path):
     assert bad.returncode == 3 and bad.stderr.count("\n") == 1
 
 
-def test_lab_run_through_the_cli(tmp_path):
+def test_lab_run_through_the_cli(tmp_path, paper_toml):
     """``ocsw simulate --holds`` makes a lab-rig run; ``analyze`` recovers the held weights."""
     holds = tmp_path / "holds.csv"
     holds.write_text("start_s,end_s,force_N,x_m\n1.0,3.0,110,-0.25\n4.0,6.0,150,0.2\n")
     run = tmp_path / "lab.parquet"
     runner = CliRunner()
-    res = runner.invoke(app, ["simulate", str(run), "-c", "configs/paper-section5.toml", "--holds", str(holds),
+    res = runner.invoke(app, ["simulate", str(run), "-c", str(paper_toml), "--holds", str(holds),
                               "--noise-um", "1", "--no-dirt"])  # fmt: skip
     assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["analyze", str(run), "-c", "configs/paper-section5.toml", "-o", str(tmp_path / "o"),
+    res = runner.invoke(app, ["analyze", str(run), "-c", str(paper_toml), "-o", str(tmp_path / "o"),
                               "--no-recording"])  # fmt: skip
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "o" / "lab.summary.json").read_text())

@@ -10,13 +10,12 @@ from typer.testing import CliRunner
 
 from ocs_workbench.batch import run_batch
 from ocs_workbench.cli.main import app
-from ocs_workbench.config import load_config
 from ocs_workbench.simulate import simulate_run
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    cfg = load_config("configs/default.toml")
+def runs(tmp_path_factory, default_config):
+    cfg = default_config
     d = tmp_path_factory.mktemp("runs")
     out = []
     for seed in (1, 2):

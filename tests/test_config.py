@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from typer.testing import CliRunner
 
@@ -43,11 +41,11 @@ def test_minimal_config_gets_documented_defaults(tmp_path):
     assert cfg.sensors.frame_mode == "free" and cfg.sensors.strip_height_m == 0.0
 
 
-def test_shipped_configs_load():
-    assert load_config("configs/paper-table1.toml").slider.length_m == 1.0
-    s5 = load_config("configs/paper-section5.toml")
+def test_shipped_configs_load(default_toml, paper_toml, table1_toml):
+    assert load_config(table1_toml).slider.length_m == 1.0
+    s5 = load_config(paper_toml)
     assert s5.sensors.frame_mode == "fixed" and s5.sensors.tare_window_s == (0.0, 0.4)
-    d = load_config("configs/default.toml")
+    d = load_config(default_toml)
     assert d.sensors.frame_mode == "measured" and len(d.sensors.frame_laser) == 2
     assert len(d.sensors.laser) == 5 and d.simulation.fs_hz == 5000.0
     left, right = d.slider.spring_positions_m
@@ -132,7 +130,7 @@ def test_cli_config_error_is_one_line_exit_2(tmp_path):
     assert "Traceback" not in res.output
 
 
-def test_packaged_default_config_is_the_shipped_one():
+def test_packaged_default_config_is_the_shipped_one(default_toml):
     from ocs_workbench.data import default_config_path
 
-    assert default_config_path().read_bytes() == Path("configs/default.toml").read_bytes()
+    assert default_config_path().read_bytes() == default_toml.read_bytes()

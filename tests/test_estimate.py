@@ -14,19 +14,19 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from ocs_workbench.config import config_from_dict, load_config
+from ocs_workbench.config import config_from_dict
 from ocs_workbench.errors import ConfigError, ModelError
 from ocs_workbench.estimate.estimator import check_identifiable, estimate_run
 from ocs_workbench.estimate.filters import band_limited_acceleration, lowpass
 from ocs_workbench.estimate.pointload import GreenTable, fit_point_load, fit_point_load_reference
 from ocs_workbench.estimate.preprocess import clean_lasers, dilate
 from ocs_workbench.model.response import build_model
-from ocs_workbench.simulate import simulate_lab_run, simulate_run
+from ocs_workbench.simulate import simulate_run
 
 
-@pytest.fixture(scope="module")
-def default_cfg():
-    return load_config("configs/default.toml")
+@pytest.fixture
+def default_cfg(default_config):
+    return default_config
 
 
 def _with(cfg, section, **kw):
@@ -124,11 +124,6 @@ def test_band_limited_acceleration_of_a_sine():
 # ---------------------------------------------------------------- round trips
 
 
-@pytest.fixture(scope="module")
-def measured_run(default_cfg):
-    return simulate_run(default_cfg, length_m=250, speed_kmh=160, seed=11, noise_um=10, dropouts=False, spikes=False)
-
-
 def _force_errors(sim, est):
     tr = sim.truth
     fs = sim.fs_hz
@@ -168,12 +163,25 @@ def test_dirty_data_moves_force_statistics_less_than_half_percent(default_cfg, m
         assert abs(b / a - 1) < 0.005, (stat.__name__, a, b)
     # no spike in the acceleration: it never exceeds the truth's largest by more than 10 %
     assert np.nanmax(dirty.accel_max_m_s2) < 1.1 * dirty_sim.truth["accel_max_m_s2"].max() + 20
-    assert dirty.diagnostics["spikes_removed"] > 0
+    # every injected spike removed (none inside a dropout of its laser: NaN there), and nothing else;
+    # every dropout sample of the strip lasers missing
+    drops = [e for e in dirty_sim.events if e["kind"] == "dropout"]
+    strip = {las.column for las in default_cfg.sensors.laser}
+    frame = {las.column for las in default_cfg.sensors.frame_laser}
+
+    def visible(spike):
+        return not any(d["column"] == spike["column"] and d["time_start_s"] - 1e-3 <= spike["time_s"] <= d["time_end_s"]
+                       + 1e-3 for d in drops)  # fmt: skip
+
+    spikes = [e["column"] for e in dirty_sim.events if e["kind"] == "spike" and visible(e)]
+    assert dirty.diagnostics["spikes_removed"] == sum(c in strip for c in spikes) > 0
+    assert dirty.diagnostics["frame_spikes_removed"] == sum(c in frame for c in spikes) > 0
+    missing = sum(round(d["duration_s"] * dirty_sim.fs_hz) for d in drops if d["column"] in strip)
+    assert dirty.diagnostics["samples_missing"] == missing > 0
 
 
-def test_round_trip_free_frame(default_cfg):
-    cfg = _with(default_cfg, "sensors", frame_mode="free")
-    sim = simulate_run(cfg, length_m=200, speed_kmh=160, seed=5, noise_um=1, dropouts=False, spikes=False)
+def test_round_trip_free_frame(free_config, free_run):
+    cfg, sim = free_config, free_run
     est = estimate_run(*_inputs(cfg, sim), cfg)
     e20, _, sl = _force_errors(sim, est)
     assert e20 < 0.01, e20
@@ -183,17 +191,9 @@ def test_round_trip_free_frame(default_cfg):
 
 
 @pytest.mark.parametrize("estimator", ["point_load", "transfer_matrix"])
-def test_fixed_rig_recovers_paper_loads(estimator):
-    cfg = load_config("configs/paper-section5.toml")
-    cfg = _with(cfg, "estimation", estimator=estimator)
-    holds = [
-        (110.0, -0.25, 1.0, 3.0),
-        (150.0, -0.4, 4.0, 6.0),
-        (150.0, -0.2, 7.0, 9.0),
-        (80.0, 0.0, 10.0, 12.0),
-        (200.0, 0.3, 13.0, 15.0),
-    ]
-    sim = simulate_lab_run(cfg, holds, noise_um=1.0, seed=3)
+def test_fixed_rig_recovers_paper_loads(estimator, paper_config, lab_run):
+    cfg = _with(paper_config, "estimation", estimator=estimator)
+    holds, sim = lab_run
     est = estimate_run(*_inputs(cfg, sim), cfg)
     t = sim.columns["time_s"]
     for force, x, start, end in holds:
@@ -236,16 +236,13 @@ def test_degenerate_geometry_is_a_config_error_that_says_why():
 
 
 @pytest.mark.parametrize("mode", ["measured", "free"])
-def test_a_nan_stretch_costs_no_rows_outside_it(default_cfg, mode):
+def test_a_nan_stretch_costs_no_rows_outside_it(default_cfg, mode, clean_sim, free_run):
     """A 0.2 s NaN stretch in any input column (both frame lasers, one strip laser, all strip
     lasers) leaves every output finite outside the stretch and the filters' margin; the wire
     height there is the clean run's (it was NaN on every row of the run with the frame lasers)."""
     cfg = _with(default_cfg, "sensors", frame_mode=mode)
-    sim = simulate_run(default_cfg, length_m=120, speed_kmh=160, seed=4, noise_um=10 if mode == "measured" else 1,
-                       dropouts=False, spikes=False)  # fmt: skip
-    t, lasers, frame = _inputs(default_cfg, sim)
-    if mode == "free":
-        frame = frame[:, :0]
+    sim = clean_sim if mode == "measured" else free_run
+    t, lasers, frame = _inputs(cfg, sim)  # (n, 0) frame lasers when the frame is free
     clean = estimate_run(t, lasers, frame, cfg)
     n, fs = len(t), sim.fs_hz
     a, b = n // 2, n // 2 + int(0.2 * fs)

@@ -44,7 +44,7 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
-CFG_PATH = "configs/default.toml"
+CFG_PATH = str(Path(__file__).resolve().parent.parent / "configs" / "default.toml")
 CFG = load_config(CFG_PATH)
 LASERS = [las.column for las in CFG.sensors.laser] + [las.column for las in CFG.sensors.frame_laser]
 UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
@@ -52,17 +52,6 @@ UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
 
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-@pytest.fixture(scope="module")
-def clean_run(tmp_path_factory):
-    """A clean 120 m run (no hard spots, no losses, no dirt) and its analysis outputs."""
-    d = tmp_path_factory.mktemp("clean")
-    sim = simulate_run(CFG, length_m=120, speed_kmh=160, seed=3, hard_spots=[], contact_losses=[], dropouts=False,
-                       spikes=False)  # fmt: skip
-    path = d / "clean.parquet"
-    sim.write(path)
-    return path, pq.read_table(path)
 
 
 # ------------------------------------------------------------------ reader over random schemas
@@ -215,10 +204,11 @@ def test_analyze_dirty_runs_never_crashes_or_false_alarms(tmp_path, clean_run, d
     events = (tmp_path / "o" / "dirty.events.csv").read_text().splitlines()
     kinds = [line.split(",")[0] for line in events[1:]]
     assert "hard_spot" not in kinds and "contact_loss" not in kinds, events  # no false alarms from dirt
-    if d["bursts"]:
-        assert "sensor_dropout" in kinds
-    if d["gap"] is not None:
-        assert "time_gap" in kinds
+    # one sensor_dropout per run of unreadable rows (NaN bursts, absurd readings) of each laser, as written
+    unreadable = [~(np.abs(out.column(name).to_numpy(zero_copy_only=False)) < 1e9) for name in LASERS]
+    runs = sum(int(m[0]) + np.count_nonzero(m[1:] & ~m[:-1]) for m in unreadable)
+    assert kinds.count("sensor_dropout") == runs, (runs, events)
+    assert kinds.count("time_gap") == (d["gap"] is not None), events
 
 
 # ------------------------------------------------------------------ truncated and corrupt files

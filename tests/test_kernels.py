@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from ocs_workbench.config import load_config
 from ocs_workbench.estimate.patterns import pattern_codes, pattern_groups
 from ocs_workbench.estimate.pointload import FIT_CHUNK_ROWS, GreenTable, fit_point_load
 from ocs_workbench.estimate.preprocess import _MEDIAN7, dilate, running_median
@@ -17,9 +16,8 @@ from ocs_workbench.model.tables import mode_shape_table, self_flexibility_table
 
 
 @pytest.fixture(scope="module")
-def model_and_x():
-    cfg = load_config("configs/default.toml")
-    return build_model(cfg), np.asarray(cfg.sensors.laser_x_m)
+def model_and_x(default_config):
+    return build_model(default_config), np.asarray(default_config.sensors.laser_x_m)
 
 
 @pytest.mark.parametrize("n_lasers", [1, 5, 8, 11])

@@ -25,9 +25,9 @@ from ocs_workbench.model.paper import PaperModel, clamped_roots
 from ocs_workbench.model.response import build_model, response_matrices
 
 
-@pytest.fixture(scope="module")
-def table1():
-    return load_config("configs/paper-table1.toml")
+@pytest.fixture
+def table1(table1_config):
+    return table1_config
 
 
 def test_fe_reproduces_paper_table1_frequencies(table1):
@@ -85,9 +85,9 @@ def _closed_form(slider, x_obs, xi):
     return np.array(out)
 
 
-@pytest.mark.parametrize("cfg_path", ["configs/paper-section5.toml", "configs/default.toml"])
-def test_statics_match_closed_form(cfg_path):
-    cfg = load_config(cfg_path)
+@pytest.mark.parametrize("cfg_path", ["paper-section5.toml", "default.toml"])
+def test_statics_match_closed_form(cfg_path, default_toml):
+    cfg = load_config(default_toml.parent / cfg_path)
     slider = dataclasses.replace(cfg.slider, spring_stiffness_N_m=(2500.0, 3100.0))
     s1, s2 = slider.spring_positions_m
     loads = np.linspace(s1 + 0.01, s2 - 0.01, 7)
@@ -99,8 +99,8 @@ def test_statics_match_closed_form(cfg_path):
         np.testing.assert_allclose(got[:, j], want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
 
 
-def test_collocated_response_is_symmetric_reciprocity():
-    cfg = load_config("configs/default.toml")
+def test_collocated_response_is_symmetric_reciprocity(default_config):
+    cfg = default_config
     model = build_model(cfg)
     rm = response_matrices(model, cfg.sensors.laser_x_m)
     np.testing.assert_allclose(rm.D_m_per_N, rm.D_m_per_N.T, rtol=1e-10, atol=1e-16)
@@ -108,9 +108,9 @@ def test_collocated_response_is_symmetric_reciprocity():
     np.testing.assert_allclose(h, np.transpose(h, (0, 2, 1)), rtol=1e-10, atol=1e-16)
 
 
-def test_paper_estimator_is_exact_with_lasers_at_springs_on_fixed_frame():
+def test_paper_estimator_is_exact_with_lasers_at_springs_on_fixed_frame(paper_config):
     """physics.md: 1ᵀD⁻¹ = k·[1,0,0,0,1], so 110 N at −0.25 m is recovered exactly (paper: 98.77 N)."""
-    cfg = load_config("configs/paper-section5.toml")
+    cfg = paper_config
     model = build_model(cfg)
     rm = response_matrices(model, cfg.sensors.laser_x_m)
     np.testing.assert_allclose(rm.force_weights_N_per_m, [2500, 0, 0, 0, 2500], atol=1e-6 * 2500)
@@ -120,8 +120,8 @@ def test_paper_estimator_is_exact_with_lasers_at_springs_on_fixed_frame():
     assert rm.noise_gain_N_per_um == pytest.approx(0.0035, rel=0.02)
 
 
-def test_frf_matches_direct_solve_and_statics():
-    cfg = load_config("configs/default.toml")
+def test_frf_matches_direct_solve_and_statics(default_config):
+    cfg = default_config
     model = build_model(cfg)
     x = cfg.sensors.laser_x_m
     c = model.damping_matrix()
@@ -134,8 +134,8 @@ def test_frf_matches_direct_solve_and_statics():
     np.testing.assert_allclose(model.frf(x, x, [0.0])[0].real, model.flexibility(x, x), rtol=1e-8)
 
 
-def test_modes_are_mass_normalised():
-    cfg = load_config("configs/default.toml")
+def test_modes_are_mass_normalised(default_config):
+    cfg = default_config
     model = build_model(cfg)
     phi = model.modes
     np.testing.assert_allclose(phi.T @ model.mass @ phi, np.eye(model.n_dof), atol=1e-9)
@@ -149,8 +149,8 @@ def test_paper_model_statics_rigid_part_matches_fe_at_supports(table1):
     np.testing.assert_allclose(paper.flexibility(x, [0.1]), fe.flexibility(x, [0.1]), rtol=1e-6)
 
 
-def test_nonsquare_response_uses_pseudo_inverse():
-    cfg = load_config("configs/default.toml")
+def test_nonsquare_response_uses_pseudo_inverse(default_config):
+    cfg = default_config
     rm = response_matrices(build_model(cfg), cfg.sensors.laser_x_m, load_x_m=[-0.2, 0.0, 0.2])
     assert rm.pseudo_inverse and rm.M_N_per_m.shape == (3, 5)
     np.testing.assert_allclose(rm.M_N_per_m @ rm.D_m_per_N, np.eye(3), atol=1e-8)

@@ -16,7 +16,6 @@ import typer
 from typer.testing import CliRunner
 
 from ocs_workbench.cli.view_cmd import view, viewer_command
-from ocs_workbench.config import load_config
 from ocs_workbench.detect.events import ALARM_KINDS, Event
 from ocs_workbench.errors import EXIT_INPUT, InputDataError, OutputError
 from ocs_workbench.pipeline import analyze
@@ -64,9 +63,9 @@ def chainages_mm(batches) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def forward(tmp_path_factory):
+def forward(tmp_path_factory, default_config):
     """A real 300 m analysis with a hard spot, and its recording."""
-    cfg = load_config(Path(__file__).resolve().parent.parent / "configs" / "default.toml")
+    cfg = default_config
     tmp = tmp_path_factory.mktemp("rec")
     result = analysed(tmp, cfg)
     path = tmp / "run.rrd"

@@ -2,50 +2,30 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from ocs_workbench.config import load_config
 from ocs_workbench.pipeline import analyze
-from ocs_workbench.simulate import write_simulation
 
-FS = 5000.0
-V = 160 / 3.6
 BLOCK = 16384
 
 
-def _chainage_of_row(row: int) -> float:
-    return row / FS * V
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    cfg = load_config("configs/default.toml")
-    # events on block boundaries: a hard spot centred on one, a contact loss straddling another
-    spots = [(_chainage_of_row(2 * BLOCK), 900.0, 0.006), (_chainage_of_row(5 * BLOCK) + 3.0, 800.0, 0.005)]
-    losses = [(_chainage_of_row(4 * BLOCK) - 0.3, None, 0.02)]
-    paths = write_simulation(
-        tmp_path_factory.mktemp("s") / "r.parquet",
-        cfg,
-        length_m=800,
-        speed_kmh=160,
-        seed=21,
-        hard_spots=spots,
-        contact_losses=losses,
-        dropout_rate_hz=2.0,
-        spike_rate_hz=3.0,
-    )
-    return cfg, paths
+@pytest.fixture
+def run(dirty_run, default_config):
+    """The dirty run of conftest: events on block boundaries (a hard spot centred on one, a
+    contact loss straddling another), dropouts and spikes."""
+    assert dirty_run["block_rows"] == BLOCK
+    return default_config, dirty_run
 
 
 @pytest.mark.parametrize("mode", ["measured", "free"])
-def test_blocks_equal_whole_run(run, mode):
+def test_blocks_equal_whole_run(run, mode, dirty_analysed, free_config):
     cfg, paths = run
     if mode == "free":
-        cfg = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, frame_mode="free"))
-    whole = analyze(paths["run"], cfg, masts=paths["masts"])
+        cfg = free_config
+        whole = analyze(paths["run"], cfg, masts=paths["masts"])
+    else:
+        whole = dirty_analysed
     streamed = analyze(paths["run"], cfg, masts=paths["masts"], block_rows=BLOCK, keep_rows=True)
     assert whole.summary["provenance"][0]["block_rows"] >= whole.run.n_samples
     assert streamed.summary["provenance"][0]["block_rows"] == BLOCK
@@ -59,21 +39,31 @@ def test_blocks_equal_whole_run(run, mode):
     assert [(e.kind, e.row_peak, e.severity) for e in whole.events] == [
         (e.kind, e.row_peak, e.severity) for e in streamed.events
     ]
-    kinds = [e.kind for e in whole.events]
-    assert kinds.count("hard_spot") == 2 and kinds.count("contact_loss") == 1
+    hard_spots = [e.chainage_peak_m for e in whole.events if e.kind == "hard_spot"]
+    assert hard_spots == pytest.approx([c for c, *_ in paths["hard_spots"]], abs=1.0)
+    (loss,) = [e for e in whole.events if e.kind == "contact_loss"]
+    ((start_m, _, duration_s),) = paths["losses"]
+    end_m = start_m + duration_s * 160 / 3.6
+    assert start_m - 0.1 < loss.chainage_start_m < loss.chainage_end_m < end_m + 0.1  # within the injected loss
+    if mode == "measured":  # found whole: across the block boundary
+        assert loss.chainage_start_m < whole.run.chainage_m[4 * BLOCK] < loss.chainage_end_m
     for s1, s2 in zip(whole.sections, streamed.sections, strict=True):
         for key in ("mean_N", "std_N", "max_N", "min_N", "contact_loss_pct", "coverage_pct"):
             assert s2[key] == pytest.approx(s1[key], rel=1e-9, abs=1e-12), key
     assert streamed.summary["force"]["mean_N"] == pytest.approx(whole.summary["force"]["mean_N"], rel=1e-12)
 
 
-def test_streamed_result_without_rows_has_the_same_summary(run):
+def test_streamed_result_without_rows_has_the_same_summary(run, dirty_analysed):
     cfg, paths = run
-    whole = analyze(paths["run"], cfg)
-    lean = analyze(paths["run"], cfg, block_rows=BLOCK, keep_rows=False)
+    whole = dirty_analysed
+    lean = analyze(paths["run"], cfg, masts=paths["masts"], block_rows=BLOCK, keep_rows=False)
     assert lean.run is None and lean.estimate is None
-    assert lean.summary["force"]["std_N"] == pytest.approx(whole.summary["force"]["std_N"], rel=1e-9)
-    assert len(lean.events) == len(whole.events)
+    for key in ("mean_N", "std_N", "max_N", "min_N", "contact_loss_pct"):
+        assert lean.summary["force"][key] == pytest.approx(whole.summary["force"][key], rel=1e-9), key
+    assert lean.summary["coverage"] == whole.summary["coverage"]
+    assert [(e.kind, e.row_peak, e.severity, e.detail, e.span) for e in lean.events] == [
+        (e.kind, e.row_peak, e.severity, e.detail, e.span) for e in whole.events
+    ]
 
 
 def test_estimation_threads_do_not_change_results(run):
