@@ -54,6 +54,16 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (Linux: SigCgt in /proc/<pid>/status)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = next((line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), "0")
+    return bool(int(caught, 16) >> (sig - 1) & 1)
+
+
 # ------------------------------------------------------------------ reader over random schemas
 
 
@@ -266,14 +276,19 @@ def test_full_output_directory_leaves_earlier_outputs(tmp_path, clean_run):
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_interrupted_run_leaves_no_partial_output(tmp_path, sig, code):
     run = tmp_path / "long.parquet"
-    simulate_run(CFG, length_m=8000, speed_kmh=160, seed=2).write(run)  # long enough to outlast 2.5 s
+    simulate_run(CFG, length_m=8000, speed_kmh=160, seed=2).write(run)  # long enough to outlast the start and 1 s
     before = _sha(run)
     out = tmp_path / "out"
     out.mkdir()
     (out / "long.summary.json").write_text("earlier")
     ocsw = os.path.join(os.path.dirname(sys.executable), "ocsw")
     proc = subprocess.Popen([ocsw, "analyze", str(run), "-o", str(out)], stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)
+    # signal once the CLI has installed its SIGTERM handler (its imports done: on a busy machine that
+    # can take longer than a fixed sleep), then let the analysis run for a second
+    deadline = time.monotonic() + 60
+    while not _catches(proc.pid, signal.SIGTERM) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     if proc.returncode == 0:
