@@ -146,7 +146,9 @@ def test_alarm_entries_text_log_and_markers(forward):
     result, _, _, chunks = forward
     alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
     quality = [ev for ev in result.events if ev.kind not in ALARM_KINDS]
-    assert any(ev.kind in ("hard_spot", "force_high") for ev in alarms)
+    # the one alarm of the run: the force pulse of the injected hard spot (its acceleration stays below 490 m/s^2)
+    assert [ev.kind for ev in alarms] == ["force_high"]
+    assert alarms[0].chainage_peak_m == pytest.approx(HARD_SPOT[0], abs=1.0)
     text = column(chunks["/log/alarms"], "TextLog:text")
     levels = column(chunks["/log/alarms"], "TextLog:level")
     assert len(text) == len(alarms)
@@ -156,7 +158,8 @@ def test_alarm_entries_text_log_and_markers(forward):
     np.testing.assert_array_equal(
         np.sort(times_ns(chunks["/log/alarms"])), np.sort(np.rint([ev.time_peak_s * 1e9 for ev in alarms]))
     )
-    assert len(column(chunks["/log/quality"], "TextLog:text")) == len(quality)
+    quality_text = column(chunks["/log/quality"], "TextLog:text")
+    assert sorted(t[0].split(" ")[0] for t in quality_text) == sorted(ev.kind for ev in quality) != []
     # markers sit under the plotted origin of their series
     markers = sum(len(rb) for plot in ("force", "accel", "stagger", "height")
                   for chunk, rb in chunks.get(f"/series/{plot}/alarms", []) if not chunk.is_static)  # fmt: skip

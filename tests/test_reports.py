@@ -170,7 +170,11 @@ def test_repeat_run_of_the_same_line_has_no_regression(runs):
     assert res.exit_code == 0, res.output
     cmp = _json(res)
     assert _at_least(cmp["findings"], "warning") == [], cmp["findings"]
-    assert cmp["alignment"]["common_masts"] >= 10 and not cmp["alignment"]["stagger_mirrored"]
+    # one line: the same masts bound the spans of both runs, and all of them are common
+    masts = [{m for s in json.loads(runs[k].read_text())["spans"] for m in s["span"].split("-")}
+             for k in ("baseline", "repeat")]  # fmt: skip
+    assert masts[0] == masts[1] and cmp["alignment"]["common_masts"] == len(masts[0]) >= 10
+    assert not cmp["alignment"]["stagger_mirrored"]
     hs = [e for e in cmp["events"] if e["kind"] == "hard_spot"]
     assert len(hs) == 1 and hs[0]["status"] == "matched" and abs(hs[0]["chainage_m"] - 300.0) < 1.0
     # the readable table (no --json) names every section and ends with the verdict

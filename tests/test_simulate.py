@@ -70,7 +70,12 @@ def test_output_passes_read_run(tmp_path, default_config):
     schema = pq.read_schema(paths["run"])
     assert schema.field("laser_1_mm").metadata[b"unit"] == b"mm"
     masts = paths["masts"].read_text().splitlines()
-    assert masts[0] == "mast_id,chainage_m" and len(masts) > 3
+    assert masts[0] == "mast_id,chainage_m"
+    ids, at = zip(*(line.split(",") for line in masts[1:]), strict=True)
+    at = np.array(at, dtype=float)
+    assert list(ids) == [f"M{i:04d}" for i in range(1, len(ids) + 1)]
+    assert np.all((np.diff(at) >= 45.0) & (np.diff(at) <= 65.0))  # spans drawn in 45-65 m
+    assert at[0] < 0.0 and at[-1] > 150.0  # the first and last spans reach beyond the run
     events = json.loads(paths["events"].read_text())
     assert all(e["kind"] in {"hard_spot", "contact_loss", "dropout", "spike"} for e in events)
 
