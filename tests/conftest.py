@@ -7,8 +7,8 @@ Runs (default config: five strip lasers, two frame lasers, 5 kHz, 160 km/h):
   ``clean_run`` is its Parquet file;
 - ``measured_run``: 250 m at 10 µm noise, no dropout or spike, in memory (the estimator's
   accuracy targets are stated at 10 µm);
-- ``free_run``: the same strip on a free frame, 200 m at 1 µm noise, in memory;
-- ``dirty_run``: 900 m with two hard spots and a contact loss placed on 16384-row block boundaries,
+- ``free_run``: the same strip on a free frame, 120 m at 1 µm noise, in memory;
+- ``dirty_run``: 800 m with two hard spots and a contact loss placed on 16384-row block boundaries,
   dropouts and spikes, written with its truth and masts; ``dirty_analysed`` is its Python-API
   analysis and ``dirty_outputs`` its ``ocsw analyze`` output directory;
 - ``lab_run``: the fixed-frame lab rig of ``configs/paper-section5.toml`` holding five weights.
@@ -130,17 +130,17 @@ def measured_run(default_config):
 
 @pytest.fixture(scope="session")
 def free_run(free_config):
-    """A 200 m free-frame simulation at 1 µm noise, no dropouts or spikes."""
-    return simulate_run(free_config, length_m=200, speed_kmh=160, seed=5, noise_um=1, dropouts=False, spikes=False)
+    """A 120 m free-frame simulation at 1 µm noise, no dropouts or spikes."""
+    return simulate_run(free_config, length_m=120, speed_kmh=160, seed=5, noise_um=1, dropouts=False, spikes=False)
 
 
 @pytest.fixture(scope="session")
 def dirty_run(default_config, tmp_path_factory):
-    """The 900 m dirty run's files (``run``, ``truth``, ``masts``, ``events``) and what was injected."""
+    """The 800 m dirty run's files (``run``, ``truth``, ``masts``, ``events``) and what was injected."""
     paths = write_simulation(
         tmp_path_factory.mktemp("dirty") / "line7.parquet",
         default_config,
-        length_m=900,
+        length_m=800,
         speed_kmh=DIRTY_SPEED_KMH,
         fs_hz=DIRTY_FS_HZ,
         seed=7,

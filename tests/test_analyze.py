@@ -23,7 +23,7 @@ from ocs_workbench.model.response import build_model, response_matrices
 
 @pytest.fixture
 def run_files(dirty_run):
-    """The dirty 900 m run of conftest (two hard spots, a contact loss, dropouts and spikes)."""
+    """The dirty 800 m run of conftest (two hard spots, a contact loss, dropouts and spikes)."""
     return dirty_run
 
 
@@ -80,7 +80,8 @@ def test_outputs_follow_the_contract(analysed, run_files, default_config):
     )
     masts = pd.read_csv(run_files["masts"]).sort_values("chainage_m")
     ids, at = masts.mast_id.tolist(), masts.chainage_m.tolist()
-    spans = [f"{a}-{b}" for a, b, lo, hi in zip(ids, ids[1:], at, at[1:], strict=False) if hi > 0.0 and lo < 900.0]
+    end_m = run.column("chainage_m")[-1].as_py()
+    spans = [f"{a}-{b}" for a, b, lo, hi in zip(ids, ids[1:], at, at[1:], strict=False) if hi > 0.0 and lo < end_m]
     assert [s["span"] for s in summary["spans"]] == spans
     assert [(s["chainage_start_m"], s["chainage_end_m"]) for s in summary["sections"]] == [(0.0, 1000.0)]
 
@@ -136,9 +137,13 @@ def test_frame_laser_spikes_are_reported_like_strip_laser_spikes(analysed, run_f
     columns = [las.column for las in default_config.sensors.laser] + frames
     injected = {col: sum(e["column"] == col for e in spikes) for col in columns}
     assert sum(injected[col] for col in frames) > 0, "the simulated run should put spikes on the frame lasers"
-    for col in frames:
-        found = ((events.kind == "sensor_spike") & (events.detail == col)).sum()
-        assert found == injected[col], (col, found, injected[col])
+    for col in frames:  # spikes close together are one event; its value is their number
+        found = events[(events.kind == "sensor_spike") & (events.detail == col)]
+        assert found.peak_value.sum() == injected[col], (col, found.peak_value.sum(), injected[col])
+        for e in spikes:
+            if e["column"] == col:
+                within = (found.time_start_s - 1e-9 <= e["time_s"]) & (e["time_s"] <= found.time_end_s + 1e-9)
+                assert within.sum() == 1, (col, e)
     for col in columns:  # every visible spike removed, on the strip and on the frame lasers, and nothing else
         assert summary["coverage"]["laser_spikes_removed"][col] == injected[col], col
     assert summary["estimator"]["frame_spikes_removed"] == sum(
