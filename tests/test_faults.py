@@ -44,7 +44,7 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
-CFG_PATH = "configs/default.toml"
+CFG_PATH = str(Path(__file__).resolve().parent.parent / "configs" / "default.toml")
 CFG = load_config(CFG_PATH)
 LASERS = [las.column for las in CFG.sensors.laser] + [las.column for las in CFG.sensors.frame_laser]
 UNITS = {"time_s": "s", "chainage_m": "m", "speed_kmh": "km/h"}
@@ -54,15 +54,14 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.fixture(scope="module")
-def clean_run(tmp_path_factory):
-    """A clean 120 m run (no hard spots, no losses, no dirt) and its analysis outputs."""
-    d = tmp_path_factory.mktemp("clean")
-    sim = simulate_run(CFG, length_m=120, speed_kmh=160, seed=3, hard_spots=[], contact_losses=[], dropouts=False,
-                       spikes=False)  # fmt: skip
-    path = d / "clean.parquet"
-    sim.write(path)
-    return path, pq.read_table(path)
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (Linux: SigCgt in /proc/<pid>/status)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = next((line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), "0")
+    return bool(int(caught, 16) >> (sig - 1) & 1)
 
 
 # ------------------------------------------------------------------ reader over random schemas
@@ -215,10 +214,11 @@ def test_analyze_dirty_runs_never_crashes_or_false_alarms(tmp_path, clean_run, d
     events = (tmp_path / "o" / "dirty.events.csv").read_text().splitlines()
     kinds = [line.split(",")[0] for line in events[1:]]
     assert "hard_spot" not in kinds and "contact_loss" not in kinds, events  # no false alarms from dirt
-    if d["bursts"]:
-        assert "sensor_dropout" in kinds
-    if d["gap"] is not None:
-        assert "time_gap" in kinds
+    # one sensor_dropout per run of unreadable rows (NaN bursts, absurd readings) of each laser, as written
+    unreadable = [~(np.abs(out.column(name).to_numpy(zero_copy_only=False)) < 1e9) for name in LASERS]
+    runs = sum(int(m[0]) + np.count_nonzero(m[1:] & ~m[:-1]) for m in unreadable)
+    assert kinds.count("sensor_dropout") == runs, (runs, events)
+    assert kinds.count("time_gap") == (d["gap"] is not None), events
 
 
 # ------------------------------------------------------------------ truncated and corrupt files
@@ -276,18 +276,24 @@ def test_full_output_directory_leaves_earlier_outputs(tmp_path, clean_run):
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_interrupted_run_leaves_no_partial_output(tmp_path, sig, code):
     run = tmp_path / "long.parquet"
-    simulate_run(CFG, length_m=8000, speed_kmh=160, seed=2).write(run)  # long enough to outlast 2.5 s
+    simulate_run(CFG, length_m=8000, speed_kmh=160, seed=2).write(run)  # long enough to outlast the start and 2 s
     before = _sha(run)
     out = tmp_path / "out"
     out.mkdir()
     (out / "long.summary.json").write_text("earlier")
     ocsw = os.path.join(os.path.dirname(sys.executable), "ocsw")
     proc = subprocess.Popen([ocsw, "analyze", str(run), "-o", str(out)], stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)
+    # signal once the CLI has installed its SIGTERM handler (on a busy machine that can take longer
+    # than a fixed sleep), then 2 s into the analysis: a signal during the first ~1.3 s (while
+    # pyarrow imports pandas lazily in peek_run) is lost today and the run ends with exit 0
+    deadline = time.monotonic() + 60
+    while not _catches(proc.pid, signal.SIGTERM) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(2.0)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     if proc.returncode == 0:
-        pytest.fail("the analysis finished before the signal; make the run longer")
+        pytest.fail("the analysis ended with exit 0: it finished before the signal, or the signal was lost")
     assert proc.returncode == code, err
     assert "interrupted" in err and "Traceback" not in err
     assert sorted(p.name for p in out.iterdir()) == ["long.summary.json"]  # no partial, no temporary files

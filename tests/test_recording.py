@@ -16,7 +16,6 @@ import typer
 from typer.testing import CliRunner
 
 from ocs_workbench.cli.view_cmd import view, viewer_command
-from ocs_workbench.config import load_config
 from ocs_workbench.detect.events import ALARM_KINDS, Event
 from ocs_workbench.errors import EXIT_INPUT, InputDataError, OutputError
 from ocs_workbench.pipeline import analyze
@@ -66,9 +65,9 @@ def chainages_mm(batches) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def forward(tmp_path_factory):
+def forward(tmp_path_factory, default_config):
     """A real 300 m analysis with a hard spot, and its recording."""
-    cfg = load_config(Path(__file__).resolve().parent.parent / "configs" / "default.toml")
+    cfg = default_config
     tmp = tmp_path_factory.mktemp("rec")
     result = analysed(tmp, cfg)
     path = tmp / "run.rrd"
@@ -149,7 +148,9 @@ def test_alarm_entries_text_log_and_markers(forward):
     result, _, _, chunks = forward
     alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
     quality = [ev for ev in result.events if ev.kind not in ALARM_KINDS]
-    assert any(ev.kind in ("hard_spot", "force_high") for ev in alarms)
+    # the one alarm of the run: the force pulse of the injected hard spot (its acceleration stays below 490 m/s^2)
+    assert [ev.kind for ev in alarms] == ["force_high"]
+    assert alarms[0].chainage_peak_m == pytest.approx(HARD_SPOT[0], abs=1.0)
     text = column(chunks["/log/alarms"], "TextLog:text")
     levels = column(chunks["/log/alarms"], "TextLog:level")
     assert len(text) == len(alarms)
@@ -159,7 +160,8 @@ def test_alarm_entries_text_log_and_markers(forward):
     np.testing.assert_array_equal(
         np.sort(times_ns(chunks["/log/alarms"])), np.sort(np.rint([ev.time_peak_s * 1e9 for ev in alarms]))
     )
-    assert len(column(chunks["/log/quality"], "TextLog:text")) == len(quality)
+    quality_text = column(chunks["/log/quality"], "TextLog:text")
+    assert sorted(t[0].split(" ")[0] for t in quality_text) == sorted(ev.kind for ev in quality) != []
     # markers sit under the plotted origin of their series
     markers = sum(len(rb) for plot in ("force", "accel", "stagger", "height")
                   for chunk, rb in chunks.get(f"/series/{plot}/alarms", []) if not chunk.is_static)  # fmt: skip
