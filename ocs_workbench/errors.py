@@ -70,6 +70,24 @@ class Terminated(KeyboardInterrupt):
     """Raised by the CLI's SIGTERM handler; unwinds like an interrupt (exit 143)."""
 
 
+#: Signals the CLI's handler received. The exception a handler raises can be lost when the signal
+#: arrives inside compiled code that calls back into Python (pyarrow's lazy imports drop it), so
+#: the analysis also checks this at every block (:func:`raise_if_terminated`).
+_TERMINATION_SIGNALS: list[int] = []
+
+
+def terminate(signum: int) -> None:
+    """The SIGTERM handler's action: remember the signal, then unwind (:class:`Terminated`)."""
+    _TERMINATION_SIGNALS.append(signum)
+    raise Terminated(signum)
+
+
+def raise_if_terminated() -> None:
+    """Raise :class:`Terminated` again if a termination signal came and its exception was lost."""
+    if _TERMINATION_SIGNALS:
+        raise Terminated(_TERMINATION_SIGNALS[0])
+
+
 def exit_code_for(exc: BaseException) -> int:
     """Map an exception to the exit code of docs/data-format.md#exit-codes: 143 terminated, 130 interrupted, an
     :class:`OcsError`'s own code, 4 for anything unexpected."""

@@ -284,8 +284,7 @@ def test_interrupted_run_leaves_no_partial_output(tmp_path, sig, code):
     ocsw = os.path.join(os.path.dirname(sys.executable), "ocsw")
     proc = subprocess.Popen([ocsw, "analyze", str(run), "-o", str(out)], stderr=subprocess.PIPE, text=True)
     # signal once the CLI has installed its SIGTERM handler (on a busy machine that can take longer
-    # than a fixed sleep), then 2 s into the analysis: a signal during the first ~1.3 s (while
-    # pyarrow imports pandas lazily in peek_run) is lost today and the run ends with exit 0
+    # than a fixed sleep), then 2 s into the analysis
     deadline = time.monotonic() + 60
     while not _catches(proc.pid, signal.SIGTERM) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -299,3 +298,49 @@ def test_interrupted_run_leaves_no_partial_output(tmp_path, sig, code):
     assert sorted(p.name for p in out.iterdir()) == ["long.summary.json"]  # no partial, no temporary files
     assert (out / "long.summary.json").read_text() == "earlier"
     assert _sha(run) == before
+
+
+_SIGTERM_AT_A_LAZY_IMPORT = """
+import os, signal, sys
+import ocs_workbench.cli.main as cli
+
+mode, run, out = sys.argv[1:4]
+handler_at_pandas = []
+
+class Finder:  # SIGTERM to ourselves at the first pandas import after the CLI's handler is set
+    def find_spec(self, name, path=None, target=None):
+        if name.startswith("pandas") and not handler_at_pandas:
+            handler_at_pandas.append(signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL)
+            if handler_at_pandas[0]:
+                os.kill(os.getpid(), signal.SIGTERM)
+        return None
+
+sys.meta_path.insert(0, Finder())
+if mode == "late":  # as if pandas were first imported after the handler (inside pyarrow's code)
+    cli.load_lazy_imports = lambda: None
+sys.argv = ["ocsw", "analyze", run, "-o", out, "--no-recording"]
+try:
+    cli.main()
+finally:
+    sys.stderr.write(f"handler set at the first pandas import: {handler_at_pandas}\\n")
+"""
+
+
+@pytest.mark.parametrize("mode", ["late", "cli"])
+def test_sigterm_inside_pyarrows_lazy_import_is_not_lost(tmp_path, clean_run, mode):
+    """pyarrow imports pandas on its first conversion to numpy, from compiled code that drops the
+    exception of a signal handler: a SIGTERM there let the analysis run on to exit 0. The handler
+    now also records the signal and every block re-raises it (``late``: exit 143, no output);
+    and the CLI does that import before it sets the handler (``cli``: nothing left to lose)."""
+    run, _ = clean_run
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", _SIGTERM_AT_A_LAZY_IMPORT, mode, str(run), str(out)],
+                          capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+    if mode == "late":
+        assert "handler set at the first pandas import: [True]" in proc.stderr, proc.stderr[-2000:]
+        assert proc.returncode == 143, (proc.returncode, proc.stderr[-2000:])
+        assert "interrupted" in proc.stderr and "Traceback" not in proc.stderr
+        assert not out.exists() or not list(out.iterdir())
+    else:
+        assert "handler set at the first pandas import: [False]" in proc.stderr, proc.stderr[-2000:]
+        assert proc.returncode == 0

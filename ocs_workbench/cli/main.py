@@ -4,11 +4,13 @@ library function."""
 from __future__ import annotations
 
 import signal
+import sys
 
 import typer
 
 from .. import __version__
-from ..errors import Terminated
+from ..errors import terminate
+from ..io import load_lazy_imports
 from . import (
     analyze_cmd,
     batch_cmd,
@@ -63,10 +65,16 @@ app.command("view")(view_cmd.view)
 
 def _terminate(signum: int, _frame: object) -> None:
     """SIGTERM behaves like Ctrl-C: unwind, so temporary outputs are removed, then exit 143."""
-    raise Terminated(signum)
+    terminate(signum)
+
+
+#: Commands that read Parquet: pyarrow's lazy imports are done before the SIGTERM handler is set.
+READS_FILES = frozenset({"analyze", "batch", "calibrate", "compare", "demo", "report", "simulate"})
 
 
 def main() -> None:
     """Console-script entry point."""
+    if READS_FILES.intersection(sys.argv[1:]):
+        load_lazy_imports()
     signal.signal(signal.SIGTERM, _terminate)
     app()

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..config import Config
 from ..detect.events import RawRun, detect_alarms_block, quality_runs_block
-from ..errors import OutputError
+from ..errors import OutputError, raise_if_terminated
 from ..estimate.estimator import Estimate, check_identifiable
 from ..io.reader import STANDSTILL_KMH, Run, derived_speed_kmh
 from ..model.response import build_model, response_matrices
@@ -164,10 +164,12 @@ class SinkFeed:
         self.context = context
 
     def add_block(self, block: Block) -> None:
+        raise_if_terminated()  # a SIGTERM whose exception was lost ends the analysis here
         for sink in self.sinks:
             _deliver(sink.add_block, sink, block, self.context)
 
     def close(self, result: AnalysisResult) -> None:
+        raise_if_terminated()
         for sink in self.sinks:
             _deliver(sink.close, sink, result)
 
