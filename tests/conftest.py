@@ -12,6 +12,16 @@ Runs (default config: five strip lasers, two frame lasers, 5 kHz, 160 km/h):
   dropouts and spikes, written with its truth and masts; ``dirty_analysed`` is its Python-API
   analysis and ``dirty_outputs`` its ``ocsw analyze`` output directory;
 - ``lab_run``: the fixed-frame lab rig of ``configs/paper-section5.toml`` holding five weights.
+
+Runs shared by a pair of test modules, built by a helper module beside them:
+
+- ``lab`` and ``small_lab`` (``test_calibrate``, ``test_calibrate_cli``): the calibration lab rig
+  of ``calibration_lab``, a TRUE strip holding 18 weights and a short nominal run with a NaN gap;
+- ``cfg_path`` and ``runs`` (``test_reports``, ``test_compare``): the 200 m-section config and the
+  analysed runs of one line of ``line_runs``.
+
+The helper modules (``reader_files``, ``calibration_lab``, ``line_runs``) are imported by name:
+pytest puts this directory on ``sys.path``; their asserts are rewritten like the tests'.
 """
 
 from __future__ import annotations
@@ -31,6 +41,11 @@ from typer.testing import CliRunner
 from ocs_workbench.cli.main import app
 from ocs_workbench.config import Config, load_config
 from ocs_workbench.simulate import simulate_lab_run, simulate_run, write_simulation
+
+pytest.register_assert_rewrite("reader_files", "calibration_lab", "line_runs")
+
+import calibration_lab  # noqa: E402  (after the rewrite hook)
+import line_runs  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = REPO / "configs"
@@ -175,3 +190,30 @@ def dirty_outputs(dirty_run, default_toml, tmp_path_factory):
 def lab_run(paper_config):
     """The paper-section5 fixed rig holding ``LAB_HOLDS`` (1 µm noise): ``(holds, simulation)``."""
     return LAB_HOLDS, simulate_lab_run(paper_config, LAB_HOLDS, noise_um=1.0, seed=3)
+
+
+# ---------------------------------------------------------------- runs of two modules each
+
+
+@pytest.fixture(scope="session")
+def lab(tmp_path_factory):
+    """Real files: nominal lab config, the TRUE strip's lab run (3 µm noise), the holds CSV."""
+    return calibration_lab.write_lab(tmp_path_factory.mktemp("calibrate"))
+
+
+@pytest.fixture(scope="session")
+def small_lab(tmp_path_factory):
+    """A short lab run (1 kHz, nominal strip) with every laser NaN over 30-32 s."""
+    return calibration_lab.write_small_lab(tmp_path_factory.mktemp("calibrate_small"))
+
+
+@pytest.fixture(scope="session")
+def cfg_path(tmp_path_factory) -> Path:
+    """configs/default.toml with 200 m sections (the report and compare runs)."""
+    return line_runs.write_sections_config(tmp_path_factory.mktemp("cfg"))
+
+
+@pytest.fixture(scope="session")
+def runs(cfg_path, tmp_path_factory) -> dict[str, Path]:
+    """The analysed runs of one line (``line_runs``): their ``*.summary.json`` by name."""
+    return line_runs.write_runs(cfg_path, tmp_path_factory.mktemp("runs"))

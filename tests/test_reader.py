@@ -1,15 +1,15 @@
-"""Tests of ocs_workbench.io.reader on real Parquet files written to tmp_path."""
+"""Tests of ocs_workbench.io.reader on real Parquet files written to tmp_path: good files, block
+streaming and the one open of a file per reader (bad files: ``test_reader_errors``)."""
 
 from __future__ import annotations
 
 import hashlib
-import tomllib
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from reader_files import FS, SPEED, columns, message
 
 from ocs_workbench.config import config_from_dict
 from ocs_workbench.errors import InputDataError, SchemaError
@@ -17,51 +17,11 @@ from ocs_workbench.io.reader import (
     Run,
     RunQuality,
     RunReader,
-    inspect_schema,
     iter_run_blocks,
     open_run,
     read_run,
     write_run,
 )
-
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
-FS = 5000.0
-SPEED = 160.0  # km/h
-
-
-def columns(config, n=5000, *, speed_kmh=SPEED, start_m=100.0, direction=1, with_speed=True, seed=0):
-    """Clean run columns for ``config``: uniform time, constant speed, laser readings in mm."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) / FS
-    c = start_m + direction * t * speed_kmh / 3.6
-    cols = {"time_s": t, "chainage_m": c}
-    if with_speed:
-        cols["speed_kmh"] = np.full(n, speed_kmh)
-    for j, las in enumerate(config.sensors.laser):
-        cols[las.column] = (150.0 + j + rng.normal(0, 0.01, n)).astype(np.float32)
-    for j, las in enumerate(config.sensors.frame_laser):
-        cols[las.column] = (210.0 + j + rng.normal(0, 0.01, n)).astype(np.float32)
-    return cols
-
-
-def write_raw(path, cols, fields_meta=None, schema_meta=None):
-    """Write ``cols`` with plain pyarrow (no contract help), optional per-field metadata."""
-    fields_meta = fields_meta or {}
-    arrays = [pa.array(v) for v in cols.values()]
-    fields = [pa.field(k, a.type, metadata=fields_meta.get(k)) for k, a in zip(cols, arrays, strict=True)]
-    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=schema_meta)), path)
-    return path
-
-
-def load_config_dict(path: Path) -> dict:
-    return tomllib.loads(path.read_text(encoding="utf-8"))
-
-
-def message(excinfo) -> str:
-    text = str(excinfo.value)
-    assert "\n" not in text
-    return text
-
 
 # --------------------------------------------------------------------------- good files
 
@@ -249,197 +209,6 @@ def test_speed_derived_smooths_odometer_steps(tmp_path, paper_config):
     run = read_run(write_run(tmp_path / "steps.parquet", cols), paper_config)
     np.testing.assert_allclose(run.speed_kmh, 87.0, rtol=0.01)
     assert run.quality.n_standstill == 0
-
-
-# --------------------------------------------------------------------------- file errors
-
-
-def test_missing_file(tmp_path, paper_config):
-    path = tmp_path / "absent.parquet"
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == f"{path}: file not found"
-    with pytest.raises(InputDataError, match="file not found"):
-        inspect_schema(path, paper_config)
-
-
-def test_not_parquet(tmp_path, paper_config):
-    path = tmp_path / "notes.parquet"
-    path.write_text("time_s,chainage_m\n0,0\n")
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
-    assert not isinstance(exc.value, SchemaError)
-
-
-def test_truncated(tmp_path, paper_config):
-    good = write_run(tmp_path / "good.parquet", columns(paper_config))
-    data = good.read_bytes()
-    path = tmp_path / "cut.parquet"
-    path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
-    with pytest.raises(InputDataError, match="not a readable Parquet file"):
-        iter_run_blocks(path, paper_config)
-
-
-def test_corrupt_data_page_footer_intact(tmp_path, paper_config):
-    good = write_run(tmp_path / "good.parquet", columns(paper_config), row_group_rows=2500)
-    data = bytearray(good.read_bytes())
-    data[100:164] = b"\xff" * 64  # inside the first (snappy-compressed) data page
-    path = tmp_path / "corrupt.parquet"
-    path.write_bytes(bytes(data))
-    assert "laser_1_mm" in inspect_schema(path, paper_config).names  # footer only: still fine
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc).startswith(f"{path}: not a readable Parquet file (")
-
-
-def test_directory(tmp_path, paper_config):
-    with pytest.raises(InputDataError, match="not a readable Parquet file"):
-        read_run(tmp_path, paper_config)
-
-
-def test_empty(tmp_path, paper_config):
-    cols = {k: v[:0] for k, v in columns(paper_config).items()}
-    path = write_run(tmp_path / "empty.parquet", cols)
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == f"{path}: the run has no rows"
-    with pytest.raises(InputDataError, match="the run has no rows"):
-        iter_run_blocks(path, paper_config)
-
-
-def test_single_row(tmp_path, paper_config):
-    path = write_run(tmp_path / "one.parquet", columns(paper_config, n=1))
-    with pytest.raises(InputDataError, match="only 1 row; at least 2 are needed"):
-        read_run(path, paper_config)
-
-
-# --------------------------------------------------------------------------- schema errors
-
-
-def test_missing_laser_suggests_file_column(tmp_path, paper_config):
-    cols = columns(paper_config)
-    cols["laser_l_mm"] = cols.pop("laser_1_mm")  # typo in the file
-    path = write_run(tmp_path / "typo.parquet", cols)
-    with pytest.raises(SchemaError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == f"{path}: missing laser column 'laser_1_mm'; did you mean 'laser_l_mm'?"
-
-
-def test_missing_laser_suggests_existing_for_config_typo(tmp_path, paper_config):
-    data = load_config_dict(CONFIGS / "paper-section5.toml")
-    data["sensors"]["laser"][0]["column"] = "laser_l_mm"  # typo in the config
-    cfg = config_from_dict(data)
-    path = write_run(tmp_path / "ok.parquet", columns(paper_config))
-    with pytest.raises(SchemaError) as exc:
-        inspect_schema(path, cfg)
-    assert "missing laser column 'laser_l_mm'; did you mean 'laser_1_mm'?" in message(exc)
-
-
-def test_missing_frame_column(tmp_path, default_config, paper_config):
-    path = write_run(tmp_path / "noframe.parquet", columns(paper_config))
-    with pytest.raises(SchemaError) as exc:
-        read_run(path, default_config)
-    text = message(exc)
-    assert "missing frame laser column 'frame_1_mm'" in text and "missing frame laser column 'frame_2_mm'" in text
-
-
-def test_non_numeric_laser(tmp_path, paper_config):
-    cols = columns(paper_config, n=20)
-    cols["laser_3_mm"] = [f"{v:.3f}" for v in cols["laser_3_mm"]]
-    cols["laser_4_mm"] = np.zeros(20, dtype=bool)
-    path = write_raw(tmp_path / "str.parquet", cols)
-    with pytest.raises(SchemaError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == (
-        f"{path}: column 'laser_3_mm' has type string, expected a number (float or int); "
-        "column 'laser_4_mm' has type bool, expected a number (float or int)"
-    )
-
-
-def test_integer_columns_accepted(tmp_path, paper_config):
-    cols = columns(paper_config, n=20)
-    cols["laser_2_mm"] = np.arange(20, dtype=np.int32) + 100
-    run = read_run(write_raw(tmp_path / "int.parquet", cols), paper_config)
-    assert run.laser_range_m[5, 1] == pytest.approx(0.105)
-
-
-def test_wrong_unit(tmp_path, paper_config):
-    path = write_raw(tmp_path / "unit.parquet", columns(paper_config, n=20), {"laser_2_mm": {b"unit": b"m"}})
-    with pytest.raises(SchemaError) as exc:
-        inspect_schema(path, paper_config)
-    assert message(exc) == f"{path}: column 'laser_2_mm' has unit 'm', expected 'mm'"
-
-
-def test_no_unit_metadata_accepted(tmp_path, paper_config):
-    path = write_raw(tmp_path / "plain.parquet", columns(paper_config, n=20))
-    schema = inspect_schema(path, paper_config)
-    assert "laser_1_mm" in schema.names
-
-
-def test_several_schema_problems_in_one_message(tmp_path, paper_config):
-    cols = columns(paper_config, n=20)
-    cols.pop("time_s")
-    cols["laser_5_mm"] = ["x"] * 20
-    units = {"chainage_m": {b"unit": b"km"}, "speed_kmh": {b"unit": b"m/s"}}
-    path = write_raw(tmp_path / "many.parquet", cols, units)
-    with pytest.raises(SchemaError) as exc:
-        read_run(path, paper_config)
-    text = message(exc)
-    assert text.startswith(f"{path}: ")
-    parts = text[len(f"{path}: ") :].split("; ")
-    assert parts == [
-        "missing required column 'time_s'",
-        "column 'chainage_m' has unit 'km', expected 'm'",
-        "column 'laser_5_mm' has type string, expected a number (float or int)",
-        "column 'speed_kmh' has unit 'm/s', expected 'km/h'",
-    ]
-
-
-# --------------------------------------------------------------------------- value errors
-
-
-def test_time_backwards_and_duplicate(tmp_path, paper_config):
-    cols = columns(paper_config)
-    cols["time_s"][10] = cols["time_s"][9]  # duplicate
-    cols["time_s"][500] = cols["time_s"][498]  # backwards
-    path = write_run(tmp_path / "time.parquet", cols, row_group_rows=700)
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == f"{path}: time_s is not strictly increasing at rows 10, 500"
-
-
-def test_time_not_finite_and_chainage_reversing_together(tmp_path, paper_config):
-    cols = columns(paper_config)
-    cols["time_s"][42] = np.nan
-    cols["chainage_m"][3000:] -= 5.0  # jumps back 5 m
-    path = write_run(tmp_path / "bad.parquet", cols)
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc) == (
-        f"{path}: time_s is not finite at row 42; chainage_m is not monotonic: it reverses at row 3000 "
-        "(the run increases overall; 1 step(s) go the other way)"
-    )
-
-
-def test_many_offending_rows_are_capped(tmp_path, paper_config):
-    cols = columns(paper_config)
-    cols["time_s"][100:120] = cols["time_s"][99]
-    path = write_run(tmp_path / "flat.parquet", cols)
-    with pytest.raises(InputDataError) as exc:
-        read_run(path, paper_config)
-    assert message(exc).endswith("time_s is not strictly increasing at rows 100, 101, 102, 103, 104 (20 in all)")
-
-
-def test_chainage_reversing_in_decreasing_run(tmp_path, paper_config):
-    cols = columns(paper_config, direction=-1, start_m=900.0)
-    cols["chainage_m"][2500] += 1.0
-    path = write_run(tmp_path / "rev.parquet", cols)
-    with pytest.raises(InputDataError, match=r"reverses at row 2500 \(the run decreases overall"):
-        read_run(path, paper_config)
 
 
 # --------------------------------------------------------------------------- streaming
