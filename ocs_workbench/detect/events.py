@@ -16,11 +16,12 @@ import numpy as np
 
 from ..config import Config
 from ..rows import true_runs
+from .contact_loss import loss_runs
 from .kinds import ALARM_KINDS, KINDS, SEVERITIES, exceedance, kind, tier
 
 __all__ = [
     "ALARM_KINDS", "SEVERITIES", "Event", "RawRun", "alarm_peaks", "assign_spans", "block_runs", "detect_alarms_block",
-    "finalize", "loss_rows", "quality_runs_block", "rank", "severity_rank", "time_gap_events",
+    "finalize", "loss_rows", "loss_runs_block", "quality_runs_block", "rank", "severity_rank", "time_gap_events",
 ]  # fmt: skip
 
 
@@ -117,15 +118,22 @@ def detect_alarms_block(
     contact_position_m: np.ndarray,
     wire_height_m: np.ndarray,
     accel_max_m_s2: np.ndarray,
+    losses: bool = True,
 ) -> list[RawRun]:
     """Raw runs of every alarm kind of :data:`~.kinds.KINDS` on one block, against its
-    ``[detection]`` thresholds; the signals are the estimate's, shape (n,), SI units."""
+    ``[detection]`` thresholds; the signals are the estimate's, shape (n,), SI units. Contact
+    losses (``losses``) are judged on these rows alone; the pipeline judges them on the block with
+    its overlap instead (:func:`loss_runs_block`) and passes ``losses=False``."""
     det = cfg.detection
     signals = {"contact_force_N": contact_force_N, "force_raw_N": force_raw_N, "wire_height_m": wire_height_m,
                "contact_position_m": contact_position_m, "accel_max_m_s2": accel_max_m_s2}  # fmt: skip
     common = {"chainage_m": chainage_m, "time_s": time_s, "row_offset": row_offset}
     out: list[RawRun] = []
     for k in (KINDS[name] for name in ALARM_KINDS):
+        if k.detector == "contact_loss":
+            if losses:
+                out.extend(loss_runs_block(cfg, force_raw_N=force_raw_N, judged=valid, **common))
+            continue
         x = signals[k.signal]
         level = float(getattr(det, k.trigger_key))
         with np.errstate(invalid="ignore"):
@@ -138,6 +146,39 @@ def detect_alarms_block(
         detail = k.detail.format(level=level)
         threshold = float(getattr(det, k.threshold_key))
         out.extend(block_runs(k.name, hit, key, x, unit=k.unit, threshold=threshold, detail=detail, **common))
+    return out
+
+
+def loss_runs_block(
+    cfg: Config,
+    *,
+    row_offset: int,
+    chainage_m: np.ndarray,
+    time_s: np.ndarray,
+    force_raw_N: np.ndarray,
+    judged: np.ndarray,
+    fs_hz: float | None = None,
+    own: slice | None = None,
+) -> list[RawRun]:
+    """Raw ``contact_loss`` runs (:mod:`.contact_loss`) on rows ``row_offset`` …, each a whole loss;
+    with ``own``, only the losses that start in those rows (a block's own rows within its window,
+    so that a loss across a block boundary is found once, whole). ``judged``: rows a loss may be
+    decided on (:func:`~.contact_loss.judged_rows`); ``fs_hz``: default from ``time_s``."""
+    k, det = KINDS["contact_loss"], cfg.detection
+    fs = float(fs_hz) if fs_hz is not None else 1.0 / float(np.median(np.diff(time_s)))
+    lo, hi = (0, len(time_s)) if own is None else (own.start, own.stop)
+    detail = k.detail.format(level=det.contact_loss_force_N)
+    out = []
+    for r in loss_runs(force_raw_N, judged, fs, det.contact_loss_force_N):
+        if not lo <= r.start < hi:
+            continue
+        s, e, m = r.start, r.end - 1, r.peak
+        out.append(
+            RawRun(k.name, row_offset + r.start, row_offset + r.end, float(chainage_m[s]), float(chainage_m[e]),
+                   float(time_s[s]), float(time_s[e]), row_offset + m, float(chainage_m[m]), float(time_s[m]),
+                   float(force_raw_N[m]), -float(force_raw_N[m]), k.unit, float(det.contact_loss_min_s),
+                   detail + (", cut by unjudged rows" if r.censored else ""), r.end - r.start)
+        )  # fmt: skip
     return out
 
 

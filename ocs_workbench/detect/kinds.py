@@ -65,6 +65,9 @@ class EventKind:
         ``[detection]`` key giving the marker's height on that plot (``""``: the peak value).
     detail : str
         The raw runs' ``detail``, formatted with the trigger ``level``.
+    detector : str
+        Alarms: ``"threshold"`` (the signal past ``trigger_key``, :func:`~.events.detect_alarms_block`)
+        or the name of a detector of its own (``"contact_loss"``: :mod:`.contact_loss`).
     colour, shape : str
         Report event-map colour and marker (``triangle``, ``diamond``, ``bar``).
     """
@@ -83,6 +86,7 @@ class EventKind:
     plot: str = ""
     marker_key: str = ""
     detail: str = ""
+    detector: str = "threshold"
     colour: str = "#999999"
     shape: str = "diamond"
 
@@ -99,7 +103,8 @@ KINDS: dict[str, EventKind] = {
                   "hard_spot_accel_m_s2", merge="merge_gap_m", plot="accel", colour="#C00000", shape="triangle"),
         EventKind("contact_loss", "s", True, "force_raw_N", "at_or_below", "contact_loss_force_N",
                   "contact_loss_min_s", tiers=(0.010, 0.050), value="duration", plot="force",
-                  marker_key="contact_loss_force_N", detail="force <= {level:g} N", colour="#0050C0", shape="bar"),
+                  marker_key="contact_loss_force_N", detail="no load (fit <= {level:g} N)", detector="contact_loss",
+                  colour="#0050C0", shape="bar"),
         EventKind("force_high", "N", True, "contact_force_N", "above", "force_high_N", "force_high_N",
                   merge="merge_gap_m", plot="force", colour="#E07000"),
         EventKind("stagger_high", "m", True, "contact_position_m", "above", "stagger_max_m", "stagger_max_m",

@@ -115,7 +115,7 @@ def analyze(
         with EstimationAhead(cfg, setup.model, fs, threads) as ahead, SinkFeed(sinks, context) as feed:
             for est in ahead.estimates(windows(reader.blocks(plan.block_rows), plan.overlap)):
                 block = cut_block(est, cfg)
-                tally.add(block, est, detect_block(block, cfg))
+                tally.add(block, est, detect_block(block, est, cfg, n))
                 feed.add_block(block)
                 kept.add(block)
                 say("analysing", block.row_offset + block.run.n_samples, n)

@@ -27,7 +27,7 @@ from ..detect.sections import StatsAccumulator, section_index
 from ..io.masts import Masts
 from ..io.run import RunHeader
 from ..rows import time_gaps
-from .types import Block, EstimatedWindow
+from .types import Block, Detected, EstimatedWindow
 
 __all__ = [
     "MAX_GAP_EVENTS",
@@ -76,6 +76,9 @@ class Coverage:
         Per column: readings outside the physical range, set to NaN by the reader.
     time_gaps : int
         Steps in ``time_s`` longer than ``GAP_FACTOR`` steps (reader's count).
+    loss_judged : int
+        Rows on which contact loss was judged (valid, and past the filters' settling at the
+        run's ends: :func:`~ocs_workbench.detect.contact_loss.judged_rows`).
     gaps : tuple of GapRow
         The first :data:`MAX_GAP_EVENTS` of them, in row order.
     """
@@ -90,9 +93,10 @@ class Coverage:
     implausible: Mapping[str, int] = field(default_factory=dict)
     time_gaps: int = 0
     gaps: tuple[GapRow, ...] = ()
+    loss_judged: int = 0
 
     @classmethod
-    def of_block(cls, block: Block) -> Coverage:
+    def of_block(cls, block: Block, loss_judged: int = 0) -> Coverage:
         e, r, moving = block.estimate, block.run, block.moving
         gaps = []
         for row, gap in r.quality.time_gaps:
@@ -112,6 +116,7 @@ class Coverage:
             implausible=dict(r.quality.implausible_count),
             time_gaps=r.quality.n_time_gaps,
             gaps=tuple(gaps[:MAX_GAP_EVENTS]),
+            loss_judged=loss_judged,
         )
 
     def merge(self, other: Coverage) -> Coverage:
@@ -130,6 +135,7 @@ class Coverage:
             implausible=implausible,
             time_gaps=self.time_gaps + other.time_gaps,
             gaps=(self.gaps + other.gaps)[:MAX_GAP_EVENTS],
+            loss_judged=self.loss_judged + other.loss_judged,
         )
 
 
@@ -278,9 +284,9 @@ class RunTally:
         self.stats = SectionStats(cfg, header, masts)
         self.raw: list[RawRun] = []
 
-    def add(self, block: Block, est: EstimatedWindow, raw: list[RawRun]) -> None:
-        """One block (the next along the run), the estimate it was cut from, its raw runs."""
+    def add(self, block: Block, est: EstimatedWindow, detected: Detected) -> None:
+        """One block (the next along the run), the estimate it was cut from, what was detected."""
         self.stats.add(block)
-        self.raw += raw
-        self.coverage = self.coverage.merge(Coverage.of_block(block))
+        self.raw += detected.raw
+        self.coverage = self.coverage.merge(Coverage.of_block(block, detected.loss_judged_rows))
         self.estimator = self.estimator.merge(EstimatorTally.of_block(est, block, self.fs_hz))

@@ -16,12 +16,13 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
-from ..detect.events import RawRun, detect_alarms_block, quality_runs_block
+from ..detect.contact_loss import judged_rows
+from ..detect.events import detect_alarms_block, loss_runs_block, quality_runs_block
 from ..errors import OutputError, raise_if_terminated
 from ..estimate.estimator import Estimate, check_identifiable
 from ..io.reader import STANDSTILL_KMH, Run, derived_speed_kmh
 from ..model.response import build_model, response_matrices
-from .types import AnalysisContext, AnalysisResult, Block, BlockSink, EstimatedWindow, Window
+from .types import AnalysisContext, AnalysisResult, Block, BlockSink, Detected, EstimatedWindow, Window
 
 #: Rows per block when streaming (a multiple of the spike detector's noise chunk).
 DEFAULT_BLOCK_ROWS = 1 << 17
@@ -136,20 +137,32 @@ def laser_columns(run: Run, cfg: Config) -> tuple[str, ...]:
             *(run.frame_columns or tuple(las.column for las in cfg.sensors.frame_laser)))  # fmt: skip
 
 
-def detect_block(block: Block, cfg: Config) -> list[RawRun]:
-    """The block's raw alarm runs, then its raw data-quality runs (strip and frame lasers)."""
+def settle_rows(cfg: Config, fs_hz: float) -> int:
+    """Rows the zero-phase filters need at the run's ends before a row is judged for contact loss:
+    the margin of the statistics band, as around an unusable row (docs/method.md#contact-loss)."""
+    return math.ceil(2.0 * fs_hz / min(cfg.estimation.stats_band_hz, 0.45 * fs_hz))
+
+
+def detect_block(block: Block, est: EstimatedWindow, cfg: Config, n_rows: int) -> Detected:
+    """The block's raw alarm runs, its contact losses (judged on the whole window, each loss kept
+    by the block it starts in) and its raw data-quality runs (strip and frame lasers)."""
     e, r = block.estimate, block.run
     raw = detect_alarms_block(
         cfg, row_offset=r.row_offset, chainage_m=r.chainage_m, time_s=r.time_s, valid=e.valid,
         contact_force_N=e.contact_force_N, force_raw_N=e.force_raw_N, contact_position_m=e.contact_position_m,
-        wire_height_m=e.wire_height_m, accel_max_m_s2=e.accel_max_m_s2,
+        wire_height_m=e.wire_height_m, accel_max_m_s2=e.accel_max_m_s2, losses=False,
     )  # fmt: skip
+    ext, fs = est.window.ext, float(est.estimate.diagnostics["fs_hz"])
+    judged = judged_rows(est.estimate.valid, ext.row_offset, n_rows, settle_rows(cfg, fs))
+    raw += loss_runs_block(cfg, row_offset=ext.row_offset, chainage_m=ext.chainage_m, time_s=ext.time_s,
+                           force_raw_N=est.estimate.force_raw_N, judged=judged, fs_hz=fs,
+                           own=est.window.core_rows)  # fmt: skip
     raw += quality_runs_block(
         row_offset=r.row_offset, chainage_m=r.chainage_m, time_s=r.time_s, laser_columns=list(laser_columns(r, cfg)),
         dropout=np.concatenate([e.dropout_mask, np.isnan(r.frame_range_m)], axis=1),
         spike=np.concatenate([e.spike_mask, e.frame_spike_mask], axis=1), valid=e.valid, standstill=~block.moving,
     )  # fmt: skip
-    return raw
+    return Detected(raw, int(judged[est.window.core_rows].sum()))
 
 
 # --------------------------------------------------------------------------- sinks, rows

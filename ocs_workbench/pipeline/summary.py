@@ -151,6 +151,7 @@ def _coverage(cov: Coverage, cfg: Config, n: int) -> dict[str, Any]:
             "filter_margin_of_unusable": cov.solved - cov.valid,
             "standstill": cov.standstill,
         },
+        "contact_loss_judged_pct": 100.0 * cov.loss_judged / n,
         "laser_dropout_samples": dict(zip(columns, cov.dropouts, strict=False)),
         "laser_spikes_removed": dict(zip(columns, cov.spikes, strict=False)),
         "time_gaps": cov.time_gaps,

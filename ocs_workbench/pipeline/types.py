@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..config import Config
-from ..detect.events import SEVERITIES, Event
+from ..detect.events import SEVERITIES, Event, RawRun
 from ..estimate.estimator import Estimate
 from ..io.masts import Masts
 from ..io.run import Run, RunHeader
@@ -26,6 +26,7 @@ __all__ = [
     "AnalysisResult",
     "Block",
     "BlockSink",
+    "Detected",
     "EstimatedWindow",
     "Progress",
     "Source",
@@ -58,6 +59,15 @@ class EstimatedWindow:
     window: Window
     estimate: Estimate
     seconds: float
+
+
+@dataclass(frozen=True)
+class Detected:
+    """What the detectors found on one block: raw runs (alarms, then data quality) and the rows
+    on which contact loss was judged."""
+
+    raw: list[RawRun]
+    loss_judged_rows: int
 
 
 @dataclass(frozen=True)
