@@ -73,17 +73,16 @@ def edge_rows(fs_hz: float, band_hz: float, order: int) -> int:
     return max(2, 3 * int(np.argmax(y >= 0.99) - np.argmax(y >= 0.5)))
 
 
-def _edge(p: np.ndarray, ok: np.ndarray, i: int, step: int, level: float, reach: int) -> int:
+def _edge(p: np.ndarray, ok: np.ndarray, i: int, step: int, level: float, far: int) -> tuple[int, int]:
     """From the core's boundary ``i`` (its first row, ``step`` −1; or its end, +1) outwards while the
-    load stays below ``level``: the edge, if the load reaches the level within ``reach`` rows (a
-    smeared step); else ``i`` (the load fades in or out slowly: there is no smear to undo)."""
+    load stays below ``level`` (at most ``far`` rows): (the edge, the rows it moved)."""
     j = i
-    for _ in range(reach):
+    for moved in range(far):
         k = j - 1 if step < 0 else j
         if k < 0 or k >= len(p) or not ok[k] or p[k] >= level:
-            return j
+            return j, moved
         j += step
-    return i
+    return i, far
 
 
 def loss_runs(
@@ -117,7 +116,7 @@ def loss_runs(
     starts, ends = starts[keep], np.concatenate([ends[np.flatnonzero(keep[1:])], ends[-1:]])
     r_lo, r_hi = (round(s * fs_hz) for s in REFERENCE_S)
     reach = edge if edge is not None else edge_rows(fs_hz, min(300.0, 0.45 * fs_hz), 4)
-    out: list[LossRun] = []
+    losses: list[list[int]] = []  # [start, end, peak, censored, steep, core start, core end]
     half_of_loss = math.nan  # half the contact level before the current loss
     for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
         before = _level(p, ok, s - r_hi, s - r_lo)
@@ -126,19 +125,25 @@ def loss_runs(
         after = before if math.isnan(after) else after
         half_before = max(0.5 * before, enter_N) if not math.isnan(before) else enter_N
         half_after = max(0.5 * after, enter_N) if not math.isnan(after) else enter_N
-        a = _edge(p, ok, s, -1, half_before, reach)
-        b = _edge(p, ok, e, +1, half_after, reach)
+        a, moved_a = _edge(p, ok, s, -1, half_before, r_hi)
+        b, moved_b = _edge(p, ok, e, +1, half_after, r_hi)
         censored = a == 0 or b == len(p) or not ok[a - 1] or not ok[b]
         peak = s + int(np.argmin(np.where(core[s:e], p[s:e], np.inf)))
-        if out:
-            prev = out[-1]
-            gap = slice(prev.end, a)
+        if losses:
+            prev = losses[-1]
+            gap = slice(prev[1], a)
             # one loss while the strip never took half its contact load back between two cores
             # (a long loss: the free strip's ringing lifts the fitted load above 5 N for a while)
-            if a <= prev.end or (ok[gap].all() and (p[gap] < half_of_loss).all()):
-                best = prev.peak if p[prev.peak] <= p[peak] else peak
-                out[-1] = LossRun(prev.start, max(prev.end, b), best, prev.censored or censored)
+            if a <= prev[1] or (ok[gap].all() and (p[gap] < half_of_loss).all()):
+                prev[1], prev[6] = max(prev[1], b), e
+                prev[2] = prev[2] if p[prev[2]] <= p[peak] else peak
+                prev[3] = int(prev[3] or censored)
+                prev[4] = int(prev[4] or moved_b <= reach)
                 continue
-        out.append(LossRun(a, b, peak, censored))
+        losses.append([a, b, peak, int(censored), int(moved_a <= reach or moved_b <= reach), s, e])
         half_of_loss = half_before
+    # a break is a smeared step: at least one edge reaches half the contact level within ``reach``
+    # rows; a load that only fades to near zero and back (no steep edge) keeps its core's rows
+    out = [LossRun(a, b, m, bool(c)) if steep else LossRun(cs, ce, m, bool(c))
+           for a, b, m, c, steep, cs, ce in losses]  # fmt: skip
     return out

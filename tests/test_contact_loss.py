@@ -1,0 +1,119 @@
+"""Contact loss (docs/method.md#contact-loss): every loss found once, with the time without load.
+
+Unit tests of the detector on constructed load series, then round trips through ``analyze`` on
+simulated runs with losses of 5–40 ms, dirty lasers, both moving frame modes, streamed in blocks.
+Targets: every loss ≥ 5 ms is exactly one event, none elsewhere; duration within ±1 ms for losses
+≥ 8 ms; the run's contact-loss percentage (NQ) within 10 % of the truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ocs_workbench.detect.contact_loss import edge_rows, judged_rows, loss_runs
+from ocs_workbench.estimate.filters import lowpass
+from ocs_workbench.pipeline import analyze
+from ocs_workbench.rows import true_runs
+from ocs_workbench.simulate import simulate_run
+
+FS = 5000.0
+DURATIONS_S = (0.005, 0.006, 0.008, 0.012, 0.020, 0.040)
+
+
+def _smeared(force_N: np.ndarray) -> np.ndarray:
+    """A load as the estimator sees it: smeared by the inertia band, never below zero."""
+    return np.maximum(lowpass(force_N, FS, 300.0, 4), 0.0)
+
+
+def _loss(n: int, rows: slice, level_N: float = 100.0) -> np.ndarray:
+    p = np.full(n, level_N)
+    p[rows] = 0.0
+    return p
+
+
+def test_the_edges_of_a_smeared_break_are_the_true_edges():
+    p = _smeared(_loss(2000, slice(1000, 1041)))  # 8.2 ms without load
+    (run,) = loss_runs(p, np.ones(2000, bool), FS, 5.0)
+    assert abs(run.start - 1000) <= 1 and abs(run.end - 1041) <= 1 and not run.censored
+    assert edge_rows(FS, 300.0, 4) == 15  # 3 x 1.0 ms from 50 % to 99 % of a step at 300 Hz
+
+
+def test_a_loss_split_by_one_recrossing_sample_is_one_loss():
+    p = _smeared(_loss(2000, slice(1000, 1100)))
+    p[1050] = 30.0  # one sample back above 5 N (noise, an arc)
+    runs = loss_runs(p, np.ones(2000, bool), FS, 5.0)
+    assert len(runs) == 1 and abs(runs[0].end - runs[0].start - 100) <= 2
+
+
+def test_ringing_of_the_free_strip_does_not_split_a_long_loss():
+    p = _smeared(_loss(3000, slice(1000, 1200)))  # 40 ms
+    ring = 12.0 * np.maximum(np.sin(2 * np.pi * 94.0 * np.arange(185) / FS), 0.0)  # the bending mode, 94 Hz
+    p[1015:1200] += ring  # after the release: the fitted load back above 5 N for ~5 ms at a time
+    runs = loss_runs(p, np.ones(3000, bool), FS, 5.0)
+    assert len(runs) == 1 and abs(runs[0].start - 1000) <= 1 and abs(runs[0].end - 1200) <= 1
+
+
+def test_a_slow_dip_to_near_zero_is_not_stretched_into_a_loss():
+    t = np.arange(4000) / FS
+    p = 100.0 - 96.0 * np.exp(-(((t - 0.4) / 0.01) ** 2))  # down to 4 N over ~20 ms, in contact
+    runs = loss_runs(p, np.ones(4000, bool), FS, 5.0)
+    assert all((r.end - r.start) / FS < 0.005 for r in runs), runs  # only the rows below 5 N, < 5 ms
+
+
+def test_unjudged_rows_neither_start_nor_extend_a_loss():
+    p = _smeared(_loss(2000, slice(1000, 1100)))
+    judged = np.ones(2000, bool)
+    judged[1040:1060] = False  # e.g. a time gap with its filter margin
+    runs = loss_runs(p, judged, FS, 5.0)
+    assert [(r.start, r.end, r.censored) for r in runs] == [(runs[0].start, 1040, True), (1060, runs[1].end, True)]
+    assert loss_runs(p, np.zeros(2000, bool), FS, 5.0) == []
+    edges = judged_rows(np.ones(100, bool), row_offset=0, n_rows=100, settle_rows=10)
+    assert edges.sum() == 80 and not edges[:10].any() and not edges[-10:].any()
+
+
+@pytest.fixture(scope="module")
+def loss_runs_sim(default_config, tmp_path_factory):
+    """Measured frame at 10 µm and free frame at 3 µm: six losses each, dropouts and spikes."""
+    d = tmp_path_factory.mktemp("losses")
+    out = {}
+    for mode, noise in (("measured", 10.0), ("free", 3.0)):
+        losses = [(100 + 50 * i, None, dur) for i, dur in enumerate(DURATIONS_S)]
+        sim = simulate_run(default_config, length_m=450, speed_kmh=160, seed=3, noise_um=noise, hard_spots=[],
+                           contact_losses=losses, dropout_rate_hz=2.0, spike_rate_hz=5.0)  # fmt: skip
+        path = d / f"{mode}.parquet"
+        sim.write(path)
+        out[mode] = (path, sim)
+    return out
+
+
+@pytest.mark.parametrize("mode", ["measured", "free"])
+def test_every_loss_found_once_with_its_duration(loss_runs_sim, default_config, free_config, mode):
+    path, sim = loss_runs_sim[mode]
+    cfg = default_config if mode == "measured" else free_config
+    res = analyze(path, cfg, block_rows=8192, keep_rows=False)  # blocks of 1.6 s: losses near their edges
+    found = sorted((e for e in res.events if e.kind == "contact_loss"), key=lambda e: e.time_start_s)
+    truth = sim.truth["contact_force_N"] <= 0
+    starts, ends = true_runs(truth)
+    assert len(starts) == len(DURATIONS_S) == len(found), [(e.time_start_s, e.duration_s) for e in found]
+    t = sim.truth["time_s"]
+    for s, e, ev in zip(starts, ends, found, strict=True):
+        true_s = (e - s) / sim.fs_hz
+        assert t[s] - 0.002 <= ev.time_start_s <= t[e - 1] + 0.002
+        if true_s >= 0.008:
+            assert abs(ev.duration_s + 1 / sim.fs_hz - true_s) <= 0.001, (true_s, ev.duration_s)
+        assert ev.severity == ("critical" if true_s >= 0.05 else "alarm" if true_s >= 0.01 else "warning")
+    nq_true = 100.0 * truth.sum() / len(truth)
+    assert res.summary["force"]["contact_loss_pct"] == pytest.approx(nq_true, rel=0.10)
+    # the run's first and last 0.1 s are not judged (and rows near dropouts and spikes' gaps)
+    assert 97.0 < res.summary["coverage"]["contact_loss_judged_pct"] <= 100.0 * (1 - 0.2 / t[-1])
+
+
+def test_a_run_in_contact_has_no_loss_and_its_start_is_not_judged(clean_run, default_config):
+    path, _ = clean_run
+    res = analyze(path, default_config)
+    assert not [e for e in res.events if e.kind == "contact_loss"]
+    n = res.summary["coverage"]["rows"]
+    settle = int(np.ceil(2 * 5000.0 / 20.0))
+    judged = res.summary["coverage"]["contact_loss_judged_pct"]
+    assert 100.0 * (n - 2 * settle - 10) / n <= judged <= 100.0 * (n - 2 * settle) / n
