@@ -9,6 +9,12 @@ transfer matrix. Targets (issue 4): measured at 10 µm: ≤ 0.5 % / ≤ 3 %, sta
 height ≤ 2 mm, hard-spot peak within 5 %; free at 1 µm: ≤ 1 % (0–20 Hz), stagger ≤ 5 mm;
 fixed: 110 N within 0.2 %, every hold within 0.5 %.
 
+Contact loss (issue 15): runs of 450 m with losses of 5, 6, 8, 12, 20, 40 ms, dropouts and spikes,
+analysed through ``analyze`` in 8192-row blocks, over ``--loss-seeds`` seeds per frame and noise:
+recall (true losses found as exactly one event), events where there is no loss, the duration
+error of losses ≥ 8 ms (largest |error|, ms) and the run's NQ error (largest, % of the truth).
+Targets: recall 100 %, no false events, duration within ±1 ms, NQ within 10 %.
+
 Usage: ``python benchmarks/accuracy.py [--length-m 1000]``.
 """
 
@@ -17,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +34,8 @@ sys.path.insert(0, str(ROOT))
 from ocs_workbench.config import load_config  # noqa: E402
 from ocs_workbench.estimate.estimator import estimate_run  # noqa: E402
 from ocs_workbench.estimate.filters import lowpass  # noqa: E402
+from ocs_workbench.pipeline import analyze  # noqa: E402
+from ocs_workbench.rows import true_runs  # noqa: E402
 from ocs_workbench.simulate import simulate_lab_run, simulate_run  # noqa: E402
 
 SPOTS = [(250.0, 700.0, 0.006), (520.0, 900.0, 0.005), (810.0, 600.0, 0.008)]
@@ -92,9 +101,47 @@ def fixed(noise_um: float) -> dict[str, float]:
     return out
 
 
+LOSS_DURATIONS_S = (0.005, 0.006, 0.008, 0.012, 0.020, 0.040)
+
+
+def contact_losses(mode: str, noise_um: float, seeds: int, out_dir: Path) -> dict[str, float]:
+    """Contact-loss detection against the truth over ``seeds`` simulated runs (see the docstring)."""
+    base = load_config(ROOT / "configs" / "default.toml")
+    cfg = dataclasses.replace(base, sensors=dataclasses.replace(base.sensors, frame_mode=mode))
+    found = total = false = 0
+    dur_err_ms: list[float] = []
+    nq_err_pct: list[float] = []
+    for seed in range(seeds):
+        losses = [(100 + 50 * i, None, d) for i, d in enumerate(LOSS_DURATIONS_S)]
+        sim = simulate_run(base, length_m=450, speed_kmh=160, seed=100 + seed, noise_um=noise_um, hard_spots=[],
+                           contact_losses=losses, dropout_rate_hz=2.0, spike_rate_hz=5.0)  # fmt: skip
+        path = out_dir / f"loss-{mode}-{noise_um:g}-{seed}.parquet"
+        sim.write(path)
+        res = analyze(path, cfg, block_rows=8192, keep_rows=False)
+        events = [e for e in res.events if e.kind == "contact_loss"]
+        t, fs = sim.truth["time_s"], sim.fs_hz
+        no_load = sim.truth["contact_force_N"] <= 0
+        starts, ends = true_runs(no_load)
+        matched = set()
+        for s, e in zip(starts, ends, strict=True):
+            hits = [i for i, ev in enumerate(events) if ev.time_start_s <= t[e - 1] and ev.time_end_s >= t[s]]
+            total += 1
+            found += len(hits) == 1
+            matched.update(hits)
+            if len(hits) == 1 and (e - s) / fs >= 0.008:
+                dur_err_ms.append(1000 * (events[hits[0]].duration_s + 1 / fs - (e - s) / fs))
+        false += len(events) - len(matched)
+        nq_true = 100.0 * no_load.mean()
+        nq_err_pct.append(100.0 * (res.summary["force"]["contact_loss_pct"] / nq_true - 1))
+    return {"recall_pct": 100.0 * found / total, "losses": total, "false": false,
+            "duration_err_ms": max(map(abs, dur_err_ms), default=float("nan")),
+            "nq_err_pct": max(map(abs, nq_err_pct))}  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--length-m", type=float, default=1000.0)
+    ap.add_argument("--loss-seeds", type=int, default=3)
     args = ap.parse_args()
     print(f"{'frame':<9}{'noise um':>9}{'F 0-20 %':>10}{'F 0-200 %':>11}{'stagger mm':>12}{'height mm':>11}"
           f"{'spot peak %':>13}")  # fmt: skip
@@ -110,6 +157,13 @@ def main() -> None:
         r = fixed(noise)
         for est in ("point_load", "transfer_matrix"):
             print(f"{est:<12}{noise:>9g}{r[f'{est}_110N_pct']:>19.5f}{r[f'{est}_worst_hold_pct']:>14.5f}")
+    print(f"\n{'contact loss':<13}{'noise um':>9}{'losses':>8}{'recall %':>10}{'false':>7}{'|dur err| ms':>14}"
+          f"{'|NQ err| %':>12}")  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode, noise in (("measured", 10.0), ("free", 1.0), ("free", 3.0)):
+            r = contact_losses(mode, noise, args.loss_seeds, Path(tmp))
+            print(f"{mode:<13}{noise:>9g}{r['losses']:>8d}{r['recall_pct']:>10.1f}{r['false']:>7d}"
+                  f"{r['duration_err_ms']:>14.2f}{r['nq_err_pct']:>12.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":
