@@ -54,6 +54,26 @@ def judged_rows(valid: np.ndarray, row_offset: int, n_rows: int, settle_rows: in
     return valid & (rows >= settle_rows) & (rows < n_rows - settle_rows)
 
 
+@dataclass
+class _Open:
+    """A loss being assembled from its cores: extended edges, peak, and its cores' own rows."""
+
+    start: int
+    end: int
+    peak: int
+    censored: bool
+    steep: bool
+    core_start: int
+    core_end: int
+
+    def closed(self) -> LossRun:
+        # a break is a smeared step: at least one edge reaches half the contact level within
+        # ``reach`` rows; a load that only fades to near zero and back keeps its cores' rows
+        if self.steep:
+            return LossRun(self.start, self.end, self.peak, self.censored)
+        return LossRun(self.core_start, self.core_end, self.peak, self.censored)
+
+
 def _level(force: np.ndarray, ok: np.ndarray, lo: int, hi: int) -> float:
     lo, hi = max(lo, 0), min(hi, len(force))
     if hi <= lo:
@@ -116,7 +136,7 @@ def loss_runs(
     starts, ends = starts[keep], np.concatenate([ends[np.flatnonzero(keep[1:])], ends[-1:]])
     r_lo, r_hi = (round(s * fs_hz) for s in REFERENCE_S)
     reach = edge if edge is not None else edge_rows(fs_hz, min(300.0, 0.45 * fs_hz), 4)
-    losses: list[list[int]] = []  # [start, end, peak, censored, steep, core start, core end]
+    losses: list[_Open] = []
     half_of_loss = math.nan  # half the contact level before the current loss
     for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
         before = _level(p, ok, s - r_hi, s - r_lo)
@@ -131,19 +151,16 @@ def loss_runs(
         peak = s + int(np.argmin(np.where(core[s:e], p[s:e], np.inf)))
         if losses:
             prev = losses[-1]
-            gap = slice(prev[1], a)
+            gap = slice(prev.end, a)
             # one loss while the strip never took half its contact load back between two cores
             # (a long loss: the free strip's ringing lifts the fitted load above 5 N for a while)
-            if a <= prev[1] or (ok[gap].all() and (p[gap] < half_of_loss).all()):
-                prev[1], prev[6] = max(prev[1], b), e
-                prev[2] = prev[2] if p[prev[2]] <= p[peak] else peak
-                prev[3] = int(prev[3] or censored)
-                prev[4] = int(prev[4] or moved_b <= reach)
+            if a <= prev.end or (ok[gap].all() and (p[gap] < half_of_loss).all()):
+                prev.end, prev.core_end = max(prev.end, b), e
+                prev.peak = prev.peak if p[prev.peak] <= p[peak] else peak
+                prev.censored = prev.censored or censored
+                prev.steep = prev.steep or moved_b <= reach
                 continue
-        losses.append([a, b, peak, int(censored), int(moved_a <= reach or moved_b <= reach), s, e])
+        losses.append(_Open(a, b, peak, censored, moved_a <= reach or moved_b <= reach, s, e))
         half_of_loss = half_before
-    # a break is a smeared step: at least one edge reaches half the contact level within ``reach``
-    # rows; a load that only fades to near zero and back (no steep edge) keeps its core's rows
-    out = [LossRun(a, b, m, bool(c)) if steep else LossRun(cs, ce, m, bool(c))
-           for a, b, m, c, steep, cs, ce in losses]  # fmt: skip
+    out = [loss.closed() for loss in losses]
     return out
