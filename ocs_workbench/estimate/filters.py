@@ -8,6 +8,7 @@ noise by ~61 m/s² per µm at 5 kHz and are never used.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -15,6 +16,11 @@ import scipy.signal
 
 
 @lru_cache(maxsize=64)
+def margin_rows(fs_hz: float, band_hz: float) -> int:
+    """Rows a zero-phase low-pass of ``band_hz`` smears a row (or an edge) over: 2 / band, s."""
+    return math.ceil(2.0 * fs_hz / band_hz)
+
+
 def butter_sos(band_hz: float, fs_hz: float, order: int = 4) -> np.ndarray:
     """Second-order sections of a Butterworth low-pass, shape (n_sections, 6)."""
     if not 0 < band_hz < fs_hz / 2:

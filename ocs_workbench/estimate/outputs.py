@@ -7,7 +7,6 @@ All filters are zero-phase Butterworth low-passes (:mod:`.filters`); every band 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +15,7 @@ from ..config import Config
 from ..model.fe import StripModel
 from ..model.tables import mode_shape_table, self_flexibility_table
 from ..rows import time_gaps
-from .filters import band_limited_acceleration, lowpass
+from .filters import band_limited_acceleration, lowpass, margin_rows
 from .modal import fill_rows
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import CleanLasers, dilate
@@ -71,7 +70,7 @@ def valid_rows(solved: np.ndarray, time_s: np.ndarray, fs_hz: float, stats_band_
     filters assume uniform sampling). Also returns the rows on either side of a gap (n,) bool
     and the gaps' indices (k,)."""
     n = len(solved)
-    margin = math.ceil(2.0 * fs_hz / stats_band_hz)  # the margin the filters smear a row over
+    margin = margin_rows(fs_hz, stats_band_hz)
     jumps = time_gaps(time_s, 1.0 / fs_hz)
     brk = np.zeros(n, dtype=bool)
     brk[jumps] = True
@@ -133,7 +132,7 @@ def strip_acceleration_max(
         y_fill = np.where(np.isfinite(y_fill), y_fill, fill_rows(y_fill, finite))
     a_band = min(cfg.detection.accel_band_hz, 0.45 * fs_hz)
     accel = band_limited_acceleration(y_fill, fs_hz, a_band, cfg.estimation.filter_order)
-    accel[dilate(missing, math.ceil(2.0 * fs_hz / a_band))] = np.nan
+    accel[dilate(missing, margin_rows(fs_hz, a_band))] = np.nan
     mag = np.where(np.isfinite(accel), np.abs(accel), -1.0)
     accel_max = mag.max(axis=1)
     accel_max[accel_max < 0] = np.nan

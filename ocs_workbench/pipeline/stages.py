@@ -20,6 +20,7 @@ from ..detect.contact_loss import judged_rows
 from ..detect.events import detect_alarms_block, loss_runs_block, quality_runs_block
 from ..errors import OutputError, raise_if_terminated
 from ..estimate.estimator import Estimate, check_identifiable
+from ..estimate.filters import margin_rows
 from ..io.reader import STANDSTILL_KMH, Run, derived_speed_kmh
 from ..model.response import build_model, response_matrices
 from .types import AnalysisContext, AnalysisResult, Block, BlockSink, Detected, EstimatedWindow, Window
@@ -140,7 +141,7 @@ def laser_columns(run: Run, cfg: Config) -> tuple[str, ...]:
 def settle_rows(cfg: Config, fs_hz: float) -> int:
     """Rows the zero-phase filters need at the run's ends before a row is judged for contact loss:
     the margin of the statistics band, as around an unusable row (docs/method.md#contact-loss)."""
-    return math.ceil(2.0 * fs_hz / min(cfg.estimation.stats_band_hz, 0.45 * fs_hz))
+    return margin_rows(fs_hz, min(cfg.estimation.stats_band_hz, 0.45 * fs_hz))
 
 
 def detect_block(block: Block, est: EstimatedWindow, cfg: Config, n_rows: int) -> Detected:
