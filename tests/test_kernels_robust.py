@@ -13,7 +13,6 @@ from ocs_workbench.kernels.robust import (
     leverage_rows,
     median_finite,
     running_median_nearest,
-    window_std,
 )
 from ocs_workbench.model.response import build_model
 
@@ -107,22 +106,6 @@ def test_median_finite_equals_numpy(n):
         assert got == float(np.median(x))
         assert isinstance(got, float)
     assert np.isnan(median_finite(np.empty(0)))
-
-
-def test_window_std_equals_numpy_running_sums():
-    """The frozen-reading check's window std: exactly the cumulative-sum formulation, NaN windows."""
-    rng = np.random.default_rng(1)
-    x = 0.3 + np.cumsum(rng.standard_normal(30000)) * 1e-6
-    x[rng.integers(0, 30000, 80)] = np.nan
-    x[1000:1200] = 0.3
-    ok = np.isfinite(x)
-    for w in (8, 100):
-        xf = np.where(ok, x - np.nanmedian(x), 0.0)
-        c1, c2 = np.concatenate([[0.0], np.cumsum(xf)]), np.concatenate([[0.0], np.cumsum(xf * xf)])
-        cn = np.concatenate([[0], np.cumsum(~ok)])
-        var = np.maximum((c2[w:] - c2[:-w]) / w - ((c1[w:] - c1[:-w]) / w) ** 2, 0.0)
-        expected = np.where(cn[w:] - cn[:-w] == 0, np.sqrt(var), np.nan)
-        np.testing.assert_array_equal(window_std(x, float(np.nanmedian(x)), w), expected)
 
 
 def test_line_normal_equations_equal_numpy(default_config):

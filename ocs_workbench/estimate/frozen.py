@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels.robust import median_finite, window_std
+from ..kernels.checks import clear_together, quiet_windows, second_differences
+from ..kernels.robust import median_finite
 
 __all__ = ["FROZEN_NOISE_RATIO", "FROZEN_WINDOW_S", "frozen_mask"]
 
@@ -23,13 +24,6 @@ __all__ = ["FROZEN_NOISE_RATIO", "FROZEN_WINDOW_S", "frozen_mask"]
 FROZEN_WINDOW_S = 0.02
 #: a window quieter than this share of the laser's own noise is frozen
 FROZEN_NOISE_RATIO = 0.5
-
-
-def _window_std(x: np.ndarray, w: int) -> np.ndarray:
-    """Standard deviation of each window x[i : i + w] (n − w + 1,); NaN where a sample is missing
-    (compiled: :func:`~ocs_workbench.kernels.robust.window_std`, about the median for rounding)."""
-    x = np.ascontiguousarray(x, dtype=float)
-    return window_std(x, median_finite(x[~np.isnan(x)]), w)
 
 
 def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
@@ -40,22 +34,15 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
     out = np.zeros((n, n_l), dtype=bool)
     if n < 4 * w:
         return out
+    x = np.ascontiguousarray(values, dtype=float)
     for j in range(n_l):
-        col = values[:, j]
-        d2 = np.diff(col, 2)
-        d2 = d2[np.isfinite(d2)]
+        d2, kept = second_differences(x, j)  # compiled: finite second differences, readings not NaN
         if d2.size < 64:
             continue
         sigma = 1.4826 * median_finite(np.abs(d2 - median_finite(d2))) / np.sqrt(6.0)
         if not sigma > 0:
             continue
-        quiet = _window_std(col, w) < FROZEN_NOISE_RATIO * sigma  # (n - w + 1,)
-        if quiet.any():
-            starts = np.flatnonzero(quiet)
-            cover = np.zeros(n + 1, dtype=np.int64)
-            np.add.at(cover, starts, 1)
-            np.add.at(cover, starts + w, -1)
-            out[:, j] = np.cumsum(cover)[:n] > 0
-    together = out.sum(axis=1) > max(n_l - 3, 0)
-    out[together] = False
+        # windows' standard deviation by running sums about the median (for rounding), compiled
+        quiet_windows(x, j, median_finite(kept), w, FROZEN_NOISE_RATIO * sigma, out)
+    clear_together(out)  # (nearly) all lasers quiet at once: a noiseless strip at rest
     return out

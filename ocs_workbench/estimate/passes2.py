@@ -15,7 +15,7 @@ from .outputs import band_limited, strip_acceleration_max, valid_rows
 from .passes import touched_rows
 from .pointload import GreenTable
 from .preprocess import CleanLasers, dilate
-from .selfcheck import SelfCheck, judged_rows, laser_residuals, self_check
+from .selfcheck import SelfCheck, fit_checks, judged_rows, self_check
 
 #: the frame-laser offsets are not tracked this close (s) to a two-contact zone: a second wire
 #: approaching (its share below the zone's evidence) reads as a line on the frame lasers (an hour
@@ -64,7 +64,7 @@ def offsets_found(passed, y: np.ndarray, table: GreenTable, frame, cfg: Config, 
 
 def off_laser_samples(passed, checks: SelfCheck, table: GreenTable, frame, cfg: Config, fs: float) -> np.ndarray:
     """Samples (n, L) of lasers that alone carry a misfit stretch (:func:`.onelaser.one_laser_faults`)."""
-    r = laser_residuals(passed.vs, passed.one_load, table, frame.fit_options.with_offset)
+    r = fit_checks(passed, table, frame.fit_options.with_offset, fs).residual_m  # computed once per pass
     return one_laser_faults(passed.vs, r, checks, table, frame.fit_options, fs, cfg.slider.length_m / 2)
 
 

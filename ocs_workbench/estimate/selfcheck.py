@@ -19,12 +19,20 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..kernels.robust import chunk_nanmedian, leverage_rows, median_finite, noise_samples, running_median_nearest
+from ..kernels.checks import (
+    misfit_rows,
+    nan_running_median,
+    offset_chunk_medians,
+    residual_rows,
+    stuck_rows,
+    studentised_chunk_medians,
+)
+from ..kernels.robust import leverage_rows, median_finite, noise_samples
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import dilate
 
@@ -81,32 +89,18 @@ def stuck_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
     ndarray of bool, shape (n, L)
     """
     n, n_l = values.shape
-    out = np.zeros((n, n_l), dtype=bool)
     if n < 3:
-        return out
+        return np.zeros((n, n_l), dtype=bool)
     min_rows = max(8, round(STUCK_MIN_S * fs_hz))
-    same = values[1:] == values[:-1]  # NaN never equals
-    for j in range(n_l):
-        s = same[:, j]
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], s.view(np.int8), [0]])))
-        long_runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a + 1 >= min_rows]
-        n_long = sum(b - a for a, b in long_runs)
-        if (s.sum() - n_long) > STUCK_MAX_REPEAT_FRACTION * max(len(s) - n_long, 1):
-            continue  # a coarsely quantised laser repeats values anyway: not judged
-        for a, b in long_runs:  # same[a:b]: values[a..b] repeated
-            out[a : b + 1, j] = True
-    together = out.sum(axis=1) > max(n_l - 3, 0)  # (nearly) all lasers still: a noiseless strip at rest
-    out[together] = False
-    return out
+    return stuck_rows(np.ascontiguousarray(values, dtype=float), min_rows, STUCK_MAX_REPEAT_FRACTION)  # compiled
 
 
 def laser_residuals(vs_m: np.ndarray, fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:
     """Per-laser residual r = v − (P·G(x_L, a) + β), m, shape (n, L); NaN where not fitted."""
     a = np.where(np.isfinite(fit.position_m), fit.position_m, 0.0)
-    fitted = fit.force_N[:, None] * table(a)
-    if with_offset:
-        fitted = fitted + fit.offset_m[:, None]
-    return vs_m - fitted
+    vs, p = np.ascontiguousarray(vs_m, dtype=float), np.ascontiguousarray(fit.force_N, dtype=float)
+    off = np.ascontiguousarray(fit.offset_m, dtype=float) if with_offset else p
+    return residual_rows(vs, np.ascontiguousarray(table(a), dtype=float), p, off, with_offset)  # compiled
 
 
 def leverage(fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:
@@ -147,28 +141,18 @@ def hysteresis(x: np.ndarray, on: float, off: float, min_rows: int) -> np.ndarra
     return out
 
 
-def misfit_ratio(residual_m: np.ndarray, sigma_m: np.ndarray, fs_hz: float) -> np.ndarray:
+def misfit_ratio(
+    residual_m: np.ndarray, sigma_m: np.ndarray, fs_hz: float, skip: np.ndarray | None = None
+) -> np.ndarray:
     """Normalised residual: the mean over the lasers of (r/σ)², a running median
     over :data:`MISFIT_WINDOW_S` (the 20 Hz statistics band's time scale) of 5 ms means, shape (n,); NaN where the
-    row was not fitted. σ is the laser noise (:func:`laser_noise`, which measures σ·√(1−h), so no
-    degrees-of-freedom factor is needed): near 1 where the model explains the readings."""
-    z2 = (residual_m / sigma_m[None, :]) ** 2
-    ok = np.isfinite(z2)
-    cnt = ok.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = np.where(cnt > 0, np.where(ok, z2, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
-    fin = np.isfinite(q)
+    row was not fitted (or is in ``skip`` (n,) bool). σ is the laser noise (:func:`laser_noise`, which measures
+    σ·√(1−h), so no degrees-of-freedom factor is needed): near 1 where the model explains the readings."""
     c = max(1, round(MISFIT_CHUNK_S * fs_hz))
-    n_c = -(-len(q) // c)
-    pad = n_c * c - len(q)
-    qc = np.concatenate([np.where(fin, q, 0.0), np.zeros(pad)]).reshape(n_c, c).sum(axis=1)
-    nc = np.concatenate([fin, np.zeros(pad, dtype=bool)]).reshape(n_c, c).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean_c = np.where(nc > c // 2, qc / np.maximum(nc, 1), np.nan)
     w = max(1, round(MISFIT_WINDOW_S / MISFIT_CHUNK_S)) | 1
-    smooth = _nan_running_median(mean_c[:, None], w)[:, 0]
-    smooth[~np.isfinite(mean_c)] = np.nan
-    return np.where(fin, np.repeat(smooth, c)[: len(q)], np.nan)
+    r = np.ascontiguousarray(residual_m, dtype=float)
+    skip = np.zeros(len(r), dtype=bool) if skip is None else np.ascontiguousarray(skip, dtype=bool)
+    return misfit_rows(r, np.ascontiguousarray(sigma_m, dtype=float), skip, c, w)  # compiled, one pass
 
 
 @dataclass(frozen=True)
@@ -206,15 +190,12 @@ def laser_offsets(
     offset = np.zeros((n, n_l))
     if n_c < 4:
         return offset, []
-    one_minus = np.clip(1.0 - lev, 0.05, 1.0)
-    d = np.where(use[:, None], -residual_m / one_minus, np.nan)[: n_c * chunk].reshape(n_c, chunk, n_l)
-    z = np.where(use[:, None], residual_m / np.sqrt(one_minus), np.nan)[: n_c * chunk].reshape(n_c, chunk, n_l)
-    enough = (np.isfinite(d).sum(axis=1) >= chunk // 2).all(axis=1)
-    dc = _chunk_median(d)  # (n_c, L)
-    zc = np.abs(_chunk_median(z))
-    dc[~enough] = np.nan
+    r, h, u = (np.ascontiguousarray(v, dtype=t) for v, t in ((residual_m, float), (lev, float), (use, bool)))
+    dc = offset_chunk_medians(r, h, u, chunk, n_c)  # compiled, (n_c, L)
     win = max(3, round(OFFSET_WINDOW_S / OFFSET_CHUNK_S) | 1)
     smooth = _nan_running_median(dc, win)
+    wanted = (np.abs(np.nan_to_num(smooth)) > OFFSET_MIN_M).any(axis=1)  # chunks where ``worst`` decides
+    zc = studentised_chunk_medians(r, h, u, chunk, wanted)  # compiled, (n_c, L)
     worst = np.argmax(np.nan_to_num(zc, nan=-1.0), axis=1)  # the laser explaining the residual best
     persist = max(2, round(OFFSET_PERSIST_S / OFFSET_CHUNK_S))
     stretches: list[OffsetStretch] = []
@@ -257,11 +238,6 @@ def _held(flag: np.ndarray, hold: np.ndarray, max_rows: int) -> np.ndarray:
     return out
 
 
-def _chunk_median(x: np.ndarray) -> np.ndarray:
-    """Median over axis 1 of (n_c, chunk, L) ignoring NaN; NaN where a chunk has none (no warning)."""
-    return chunk_nanmedian(x)  # compiled
-
-
 def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
     """[start, stop) of each run of True."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], flag.view(np.int8), [0]])))
@@ -281,14 +257,8 @@ def _close_gaps(flag: np.ndarray, max_gap: int) -> np.ndarray:
 def _nan_running_median(x: np.ndarray, win: int) -> np.ndarray:
     """Centred running median along axis 0 ignoring NaN (filled from neighbours), shape of x."""
     out = np.empty_like(x)
-    for j in range(x.shape[1]):
-        col = x[:, j]
-        ok = np.isfinite(col)
-        if not ok.any():
-            out[:, j] = np.nan
-            continue
-        filled = np.interp(np.arange(len(col)), np.flatnonzero(ok), col[ok])
-        out[:, j] = running_median_nearest(filled, win)  # scipy.ndimage.median_filter, mode nearest
+    for j in range(x.shape[1]):  # compiled: np.interp's filling, scipy.ndimage.median_filter (mode nearest)
+        out[:, j] = nan_running_median(np.ascontiguousarray(x[:, j], dtype=float), win)
     return out
 
 
@@ -306,6 +276,8 @@ class FitPass:
     loads: Any
     vs: np.ndarray
     one_load: PointLoadFit
+    #: what the self-checks derived from this fit (:func:`fit_checks`), computed once
+    derived: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -415,26 +387,51 @@ def judged_rows(valid: np.ndarray, touched: np.ndarray, accel_max: np.ndarray, f
     return judged
 
 
+@dataclass(frozen=True)
+class FitChecks:
+    """What the self-checks take from one fit whatever rows they judge (:func:`fit_checks`): the
+    one-load fit's residual (n, L), m (NaN where not fitted), the rows informing the offsets (n,)
+    (loaded, not two contacts), the lasers' noise (L,), m, and the misfit ratio on every row (n,)."""
+
+    residual_m: np.ndarray
+    use: np.ndarray
+    noise_m: np.ndarray
+    ratio: np.ndarray
+
+
+def fit_checks(passed: FitPass, table: GreenTable, with_offset: bool, fs_hz: float) -> FitChecks:
+    """The :class:`FitChecks` of ``passed``, computed on the first call and kept with it: the two
+    self-checks of a pass (offsets, then misfit on the judged rows) and the one-laser check share it.
+    Misfit and noise leave out the two-contact zones and :data:`TWO_CONTACT_MARGIN_S` around them
+    (the second wire's share is still small at the edges), the offsets the zones."""
+    kept = passed.derived.get("checks")  # (table, with_offset, fs_hz, FitChecks)
+    if kept is not None and kept[0] is table and kept[1:3] == (bool(with_offset), float(fs_hz)):
+        return kept[3]
+    one, tc = passed.one_load, passed.tc
+    r = laser_residuals(passed.vs, one, table, with_offset)
+    near = dilate(tc.rows, round(TWO_CONTACT_MARGIN_S * fs_hz))
+    sigma = laser_noise(r, ~near)  # noise: loaded or not
+    use = (np.nan_to_num(one.force_N) > OFFSET_MIN_FORCE_N) & ~tc.rows
+    got = FitChecks(r, use, sigma, misfit_ratio(r, sigma, fs_hz, near))
+    passed.derived["checks"] = (table, bool(with_offset), float(fs_hz), got)
+    return got
+
+
 def self_check(passed: FitPass, table: GreenTable, options: Any, fs_hz: float, *, track: bool = True,
                judged: np.ndarray | None = None) -> SelfCheck:  # fmt: skip
     """Noise, misfit and (``track``) offset shifts of one fit (see the module docstring); misfit
     is judged on the rows ``judged`` (n,) bool only (default all: the caller passes the rows
     otherwise valid)."""
-    one, tc = passed.one_load, passed.tc
     with_offset = bool(options.with_offset)
-    r = laser_residuals(passed.vs, one, table, with_offset)
-    r[tc.rows] = np.nan  # two contacts explain these rows (or cannot be told)
-    r_judged = r.copy()  # misfit: nor the zones' edges, where the second wire's share is still small
-    r_judged[dilate(tc.rows, round(TWO_CONTACT_MARGIN_S * fs_hz))] = np.nan
-    use = np.nan_to_num(one.force_N) > OFFSET_MIN_FORCE_N
-    sigma = laser_noise(r_judged, np.ones(len(use), dtype=bool))  # noise: loaded or not
-    ratio = misfit_ratio(r_judged, sigma, fs_hz)
+    fc = fit_checks(passed, table, with_offset, fs_hz)
+    ratio = fc.ratio.copy()
     if judged is not None:
         ratio[~judged] = np.nan
     misfit = hysteresis(ratio, MISFIT_ON, MISFIT_OFF, max(1, round(MISFIT_MIN_S * fs_hz)))
     if judged is not None:  # rows not judged (a dropout's margin) between misfit rows are misfit too
         misfit = _held(misfit, ~np.isfinite(ratio) & _may_hold(passed), round(MISFIT_HOLD_S * fs_hz))
-    offset, stretches = np.zeros(r.shape), []
+    offset, stretches = np.zeros(fc.residual_m.shape), []
     if track:
-        offset, stretches = laser_offsets(r, leverage(one, table, with_offset), use, fs_hz)
-    return SelfCheck(offset, stretches, misfit, ratio, sigma)
+        lev = leverage(passed.one_load, table, with_offset)
+        offset, stretches = laser_offsets(fc.residual_m, lev, fc.use, fs_hz)
+    return SelfCheck(offset, stretches, misfit, ratio, fc.noise_m.copy())

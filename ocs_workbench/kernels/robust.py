@@ -173,30 +173,3 @@ def median_finite(x: np.ndarray) -> float:
     if n % 2:
         return float(p[k])
     return float((p[:k].max() + p[k]) / 2.0)
-
-
-@njit(cache=True, nogil=True)
-def window_std(x, centre, w):
-    """Standard deviation of each window x[i : i + w] (n − w + 1,) about ``centre`` by running
-    sums, NaN where a sample is missing: the numpy formulation's operations in its order
-    (cumulative sums of x − centre and its square, differenced), so equal to it exactly."""
-    n = x.shape[0]
-    c1 = np.zeros(n + 1)
-    c2 = np.zeros(n + 1)
-    cn = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):
-        v = x[i]
-        ok = np.isfinite(v)
-        xf = v - centre if ok else 0.0
-        c1[i + 1] = c1[i] + xf
-        c2[i + 1] = c2[i] + xf * xf
-        cn[i + 1] = cn[i] + (0 if ok else 1)
-    out = np.empty(max(n - w + 1, 0))
-    for i in range(n - w + 1):
-        if cn[i + w] - cn[i] != 0:
-            out[i] = np.nan
-            continue
-        s1 = (c1[i + w] - c1[i]) / w
-        var = (c2[i + w] - c2[i]) / w - s1 * s1
-        out[i] = np.sqrt(var if var > 0.0 else 0.0)
-    return out
