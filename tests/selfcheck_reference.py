@@ -181,3 +181,33 @@ def frozen_mask(values: np.ndarray, fs_hz: float, window_s: float = 0.02, ratio:
     together = out.sum(axis=1) > max(n_l - 3, 0)
     out[together] = False
     return out
+
+
+def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
+    if margin <= 0 or not mask.any():
+        return mask.copy()
+    flat = mask.reshape(len(mask), -1)
+    n = len(flat)
+    out = np.zeros(flat.shape, dtype=bool)
+    for j in range(flat.shape[1]):
+        m = np.concatenate([[False], flat[:, j], [False]])
+        d = np.diff(m.astype(np.int8))
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        if not starts.size:
+            continue
+        edge = np.zeros(n + 1, dtype=np.int32)
+        np.add.at(edge, np.maximum(starts - margin, 0), 1)
+        np.add.at(edge, np.minimum(ends + margin, n), -1)
+        out[:, j] = np.cumsum(edge[:n]) > 0
+    return out.reshape(mask.shape)
+
+
+def plausibility_noise(values_m: np.ndarray) -> list[float]:
+    """The plausibility check's noise per laser (1.4826·MAD of the second difference / √6), m."""
+    d2 = np.diff(values_m, n=2, axis=0)
+    noise = []
+    for j in range(d2.shape[1]):
+        col = d2[np.isfinite(d2[:, j]), j]
+        if col.size >= 64:
+            noise.append(1.4826 * float(np.median(np.abs(col - np.median(col)))) / np.sqrt(6.0))
+    return noise

@@ -10,7 +10,8 @@ import scipy.ndimage
 import selfcheck_reference as ref
 
 from ocs_workbench.estimate.frozen import frozen_mask
-from ocs_workbench.estimate.selfcheck import laser_offsets, misfit_ratio, stuck_mask
+from ocs_workbench.estimate.preprocess import dilate
+from ocs_workbench.estimate.selfcheck import laser_offsets, misfit_ratio, plausibility_error, stuck_mask
 from ocs_workbench.kernels.checks import (
     median_of,
     nan_running_median,
@@ -19,6 +20,8 @@ from ocs_workbench.kernels.checks import (
     running_median_finite,
     select_kth,
 )
+from ocs_workbench.kernels.faults import second_differences
+from ocs_workbench.kernels.robust import median_finite
 
 FS = 5000.0
 
@@ -148,3 +151,25 @@ def test_stuck_and_frozen_masks_equal_numpy(n, n_l):
     if n > 10_000:
         assert got[2100, 0] and not got[5003, 1] and not got[:, 3].any() and not got[12100].any()
         assert got_f[8300, 2]
+
+
+def test_dilate_equals_numpy():
+    rng = np.random.default_rng(8)
+    for shape in ((5000,), (5000, 3), (7, 2)):
+        mask = rng.random(shape) < 0.01
+        mask[:2] = True
+        mask[-1] = True
+        for margin in (0, 1, 25, 300):
+            np.testing.assert_array_equal(dilate(mask, margin), ref.dilate(mask, margin))
+    assert dilate(np.zeros(0, dtype=bool), 3).shape == (0,)
+
+
+def test_plausibility_noise_equals_numpy():
+    """The readings-in-metres check's noise by the compiled second differences and exact medians."""
+    x = _readings(20_000, 5, 9) / 1000.0  # metres read as millimetres: quiet
+    x[:, :4] = 0.1 + np.round(x[:, :4] - 0.1, 12)
+    x[~np.isfinite(x)] = np.nan  # cleaned readings: no inf
+    got = [1.4826 * median_finite(np.abs(d - median_finite(d))) / np.sqrt(6.0)
+           for d in (second_differences(np.ascontiguousarray(x), j) for j in range(5))]  # fmt: skip
+    assert got == ref.plausibility_noise(x)
+    assert plausibility_error(x) is not None and plausibility_error(x * 1000.0) is None

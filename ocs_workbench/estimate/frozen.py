@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels.checks import clear_together, quiet_windows, second_differences
+from ..kernels.faults import clear_together, not_nan, quiet_windows, second_differences
 from ..kernels.robust import median_finite
 
 __all__ = ["FROZEN_NOISE_RATIO", "FROZEN_WINDOW_S", "frozen_mask"]
@@ -36,13 +36,13 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
         return out
     x = np.ascontiguousarray(values, dtype=float)
     for j in range(n_l):
-        d2, kept = second_differences(x, j)  # compiled: finite second differences, readings not NaN
+        d2 = second_differences(x, j)  # compiled: the finite ones
         if d2.size < 64:
             continue
         sigma = 1.4826 * median_finite(np.abs(d2 - median_finite(d2))) / np.sqrt(6.0)
         if not sigma > 0:
             continue
         # windows' standard deviation by running sums about the median (for rounding), compiled
-        quiet_windows(x, j, median_finite(kept), w, FROZEN_NOISE_RATIO * sigma, out)
+        quiet_windows(x, j, median_finite(not_nan(x, j)), w, FROZEN_NOISE_RATIO * sigma, out)
     clear_together(out)  # (nearly) all lasers quiet at once: a noiseless strip at rest
     return out

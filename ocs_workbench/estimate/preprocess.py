@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
-from ..kernels.clean import bridge_gaps, spike_residuals
+from ..kernels.clean import bridge_gaps, crowded_rows, finite_copy, remove_samples, spike_residuals
+from ..kernels.faults import dilate_rows
 from ..rows import true_runs
 
 
@@ -107,7 +108,7 @@ def find_spikes(
         Rows of multi-laser interference (to be removed on every laser).
     """
     resid, out = _residual_and_spikes(x, threshold, mad_factor, window, row_offset)
-    crowded = out.sum(axis=1) > max_simultaneous
+    crowded = crowded_rows(out, max_simultaneous)  # compiled
     multi = np.zeros(len(x), dtype=bool)
     if crowded.any() and multi_min_jump is not None:
         multi = interference_rows(resid, out, crowded, multi_min_jump)
@@ -116,9 +117,10 @@ def find_spikes(
             x2 = x.copy()
             x2[multi] = np.nan
             resid, out = _residual_and_spikes(x2, threshold, mad_factor, window, row_offset)
-            crowded = out.sum(axis=1) > max_simultaneous
+            crowded = crowded_rows(out, max_simultaneous)
             out[multi] = hits
-    out[crowded & ~multi, :] = False
+    if crowded.any():
+        out[crowded & ~multi, :] = False
     return out, multi
 
 
@@ -184,16 +186,13 @@ def clean_lasers(
     multi_min_jump : float, optional
         Smallest jump of a multi-laser spike (same unit as ``x``); None: none removed.
     """
-    x = np.array(x, dtype=float, copy=True)
-    dropout = ~np.isfinite(x)
-    x[dropout] = np.nan
+    x, dropout = finite_copy(np.asarray(x))  # compiled: a copy, NaN where not finite
     n_l = x.shape[1]
     spike, multi = find_spikes(
         x, spike_threshold, mad_factor, max_simultaneous=max(1, n_l // 3), row_offset=row_offset,
         multi_min_jump=multi_min_jump,
     )  # fmt: skip
-    x[spike] = np.nan
-    x[multi] = np.nan  # the whole row: interference also moves lasers below the threshold
+    remove_samples(x, spike, multi)  # the whole row of ``multi``: interference also moves lasers below the threshold
     bridged = bridge_gaps(x, max_bridge_samples) if max_bridge_samples > 0 else np.zeros_like(dropout)
     return CleanLasers(values=x, spike=spike, dropout=dropout, bridged=bridged, multi=multi)
 
@@ -231,15 +230,5 @@ def dilate(mask: np.ndarray, margin: int) -> np.ndarray:
     2-D); per column from the runs' edges, so a sparse mask costs little."""
     if margin <= 0 or not mask.any():
         return mask.copy()
-    flat = mask.reshape(len(mask), -1)
-    n = len(flat)
-    out = np.zeros(flat.shape, dtype=bool)
-    for j in range(flat.shape[1]):
-        starts, ends = true_runs(flat[:, j])
-        if not starts.size:
-            continue
-        edge = np.zeros(n + 1, dtype=np.int32)  # +1 where a grown run starts, -1 where it ends
-        np.add.at(edge, np.maximum(starts - margin, 0), 1)
-        np.add.at(edge, np.minimum(ends + margin, n), -1)
-        out[:, j] = np.cumsum(edge[:n]) > 0
-    return out.reshape(mask.shape)
+    flat = np.ascontiguousarray(mask, dtype=bool).reshape(len(mask), -1)
+    return dilate_rows(flat, int(margin)).reshape(mask.shape)  # compiled

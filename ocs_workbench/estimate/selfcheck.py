@@ -29,9 +29,9 @@ from ..kernels.checks import (
     nan_running_median,
     offset_chunk_medians,
     residual_rows,
-    stuck_rows,
     studentised_chunk_medians,
 )
+from ..kernels.faults import second_differences, stuck_rows
 from ..kernels.robust import leverage_rows, median_finite, noise_samples
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import dilate
@@ -353,12 +353,12 @@ def plausibility_error(values_m: np.ndarray) -> str | None:
     strip, or None: every laser's sample-to-sample noise (1.4826·MAD of the second difference /
     √6) below :data:`PLAUSIBLE_NOISE_MIN_M` and their spread over the block (1-99 %) below
     :data:`PLAUSIBLE_SPREAD_MAX_M` (a noiseless simulation still moves by millimetres)."""
-    d2 = np.diff(values_m, n=2, axis=0)
+    x = np.ascontiguousarray(values_m, dtype=float)
     noise = []
-    for j in range(d2.shape[1]):
-        col = d2[np.isfinite(d2[:, j]), j]
+    for j in range(x.shape[1]):
+        col = second_differences(x, j)  # compiled: the finite ones; exact medians by one partition
         if col.size >= 64:
-            noise.append(1.4826 * float(np.median(np.abs(col - np.median(col)))) / np.sqrt(6.0))
+            noise.append(1.4826 * median_finite(np.abs(col - median_finite(col))) / np.sqrt(6.0))
             if noise[-1] >= PLAUSIBLE_NOISE_MIN_M:  # a laser with a laser's noise: plausible (the rest unread)
                 return None
     cols = [c[np.isfinite(c)] for c in values_m.T]

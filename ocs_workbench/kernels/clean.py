@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .checks import median_of
+
 
 @njit(cache=True, nogil=True)
 def _fill_column(x, j, out):
@@ -61,6 +63,16 @@ def _median7(a0, a1, a2, a3, a4, a5, a6):
 
 
 @njit(cache=True, nogil=True)
+def _chunk_median(x, a, b, buf):
+    """``np.median(x[a:b])`` (NaN if one is) by a selection in ``buf``."""
+    for i in range(a, b):
+        if np.isnan(x[i]):
+            return np.nan
+        buf[i - a] = x[i]
+    return median_of(buf, b - a)
+
+
+@njit(cache=True, nogil=True)
 def spike_residuals(x, threshold, mad_factor, row_offset, chunk):
     """Residual from the running median of 7 and the spike flags of every laser.
 
@@ -84,6 +96,7 @@ def spike_residuals(x, threshold, mad_factor, row_offset, chunk):
     filled = np.empty(n)
     absr = np.empty(n)
     w = np.empty(7)
+    buf = np.empty(min(chunk, n))
     first = (row_offset // chunk) * chunk - row_offset  # first chunk edge (<= 0) in x's rows
     for j in range(k):
         _fill_column(x, j, filled)
@@ -101,7 +114,7 @@ def spike_residuals(x, threshold, mad_factor, row_offset, chunk):
         a = 0
         b = min(first + chunk, n)  # first + chunk lies in (0, chunk]
         while a < n:
-            sigma = 1.4826 * np.median(absr[a:b])
+            sigma = 1.4826 * _chunk_median(absr, a, b, buf)
             limit = max(threshold, mad_factor * sigma)
             for i in range(a, b):
                 spike[i, j] = (absr[i] > limit) and np.isfinite(x[i, j])
@@ -114,23 +127,64 @@ def spike_residuals(x, threshold, mad_factor, row_offset, chunk):
 def bridge_gaps(x, max_gap):
     """Bridge the NaN runs of at most ``max_gap`` rows inside each column of ``x`` (n, k) in place
     by linear interpolation between the neighbours (runs touching an end stay NaN); returns the
-    bridged samples, bool (n, k)."""
+    bridged samples, bool (n, k). One pass over the rows (every column at once)."""
     n, k = x.shape
     bridged = np.zeros((n, k), dtype=np.bool_)
-    for j in range(k):
-        i = 0
-        while i < n:
-            if not np.isnan(x[i, j]):
-                i += 1
+    start = np.full(k, -1)  # first row of each column's current NaN run (-1: none)
+    for i in range(n):
+        for j in range(k):
+            v = x[i, j]
+            if np.isnan(v):
+                if start[j] < 0:
+                    start[j] = i
                 continue
-            s = i
-            while i < n and np.isnan(x[i, j]):
-                i += 1
-            if s == 0 or i >= n or i - s > max_gap:
+            s = start[j]
+            if s < 0:
+                continue
+            start[j] = -1
+            if s == 0 or i - s > max_gap:
                 continue
             f0 = x[s - 1, j]
-            slope = (x[i, j] - f0) / (i - (s - 1))
+            slope = (v - f0) / (i - (s - 1))
             for t in range(s, i):
                 x[t, j] = slope * (t - (s - 1)) + f0
                 bridged[t, j] = True
     return bridged
+
+
+@njit(cache=True, nogil=True)
+def finite_copy(x):
+    """A float copy of ``x`` (n, k) with every sample not finite NaN, and those samples (n, k) bool."""
+    n, k = x.shape
+    out = np.empty((n, k))
+    bad = np.empty((n, k), dtype=np.bool_)
+    for i in range(n):
+        for j in range(k):
+            v = x[i, j]
+            ok = np.isfinite(v)
+            out[i, j] = v if ok else np.nan
+            bad[i, j] = not ok
+    return out, bad
+
+
+@njit(cache=True, nogil=True)
+def crowded_rows(flags, max_count):
+    """Rows (n,) bool of ``flags`` (n, k) with more than ``max_count`` set."""
+    n, k = flags.shape
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        c = 0
+        for j in range(k):
+            c += flags[i, j]
+        out[i] = c > max_count
+    return out
+
+
+@njit(cache=True, nogil=True)
+def remove_samples(x, spike, multi):
+    """NaN into ``x`` (n, k) in place at the samples ``spike`` (n, k) and on the rows ``multi`` (n,)."""
+    n, k = x.shape
+    for i in range(n):
+        for j in range(k):
+            if spike[i, j] or multi[i]:
+                x[i, j] = np.nan
