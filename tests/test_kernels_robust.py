@@ -11,7 +11,9 @@ from ocs_workbench.estimate.selfcheck import laser_noise
 from ocs_workbench.kernels.robust import (
     chunk_nanmedian,
     leverage_rows,
+    median_and_mad,
     median_finite,
+    median_in_place,
     running_median_nearest,
 )
 from ocs_workbench.model.response import build_model
@@ -106,6 +108,21 @@ def test_median_finite_equals_numpy(n):
         assert got == float(np.median(x))
         assert isinstance(got, float)
     assert np.isnan(median_finite(np.empty(0)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 64, 4096, 100001, 100000])
+def test_median_and_mad_equal_numpy(n):
+    """The median and the MAD on one array partitioned in place: exactly numpy's."""
+    rng = np.random.default_rng(n + 1)
+    for x in (rng.standard_normal(n) * 1e-6, np.round(rng.standard_normal(n), 1), np.cumsum(rng.standard_normal(n))):
+        med = float(np.median(x))
+        expected = (med, float(np.median(np.abs(x - med))))
+        assert median_and_mad(x) == expected
+        y = x.copy()
+        assert median_and_mad(y, overwrite=True) == expected
+        y = x.copy()
+        assert median_in_place(y) == med
+    assert all(np.isnan(median_and_mad(np.empty(0))))
 
 
 def test_line_normal_equations_equal_numpy(default_config):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels.faults import clear_together, not_nan, quiet_windows, second_differences
-from ..kernels.robust import median_finite
+from ..kernels.robust import median_and_mad, median_in_place
 
 __all__ = ["FROZEN_NOISE_RATIO", "FROZEN_WINDOW_S", "frozen_mask"]
 
@@ -39,10 +39,10 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
         d2 = second_differences(x, j)  # compiled: the finite ones
         if d2.size < 64:
             continue
-        sigma = 1.4826 * median_finite(np.abs(d2 - median_finite(d2))) / np.sqrt(6.0)
+        sigma = 1.4826 * median_and_mad(d2, overwrite=True)[1] / np.sqrt(6.0)  # exact medians, in place
         if not sigma > 0:
             continue
         # windows' standard deviation by running sums about the median (for rounding), compiled
-        quiet_windows(x, j, median_finite(not_nan(x, j)), w, FROZEN_NOISE_RATIO * sigma, out)
+        quiet_windows(x, j, median_in_place(not_nan(x, j)), w, FROZEN_NOISE_RATIO * sigma, out)
     clear_together(out)  # (nearly) all lasers quiet at once: a noiseless strip at rest
     return out

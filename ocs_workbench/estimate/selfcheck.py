@@ -32,7 +32,7 @@ from ..kernels.checks import (
     studentised_chunk_medians,
 )
 from ..kernels.faults import second_differences, stuck_rows
-from ..kernels.robust import leverage_rows, median_finite, noise_samples
+from ..kernels.robust import leverage_rows, median_and_mad, noise_samples
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import dilate
 
@@ -122,8 +122,8 @@ def laser_noise(residual_m: np.ndarray, use: np.ndarray) -> np.ndarray:
     for j in range(residual_m.shape[1]):
         col, d = noise_samples(r, u, j)  # compiled: the samples in one pass; exact medians, one partition
         if d.size >= 64:
-            white = 1.4826 * median_finite(np.abs(d - median_finite(d))) / np.sqrt(2.0)
-            typical = 1.4826 * median_finite(np.abs(col - median_finite(col)))  # noise and the model's own error
+            white = 1.4826 * median_and_mad(d, overwrite=True)[1] / np.sqrt(2.0)
+            typical = 1.4826 * median_and_mad(col, overwrite=True)[1]  # noise and the model's own error
             out[j] = max(white, min(typical, TYPICAL_MAX_WHITE * white + TYPICAL_MAX_M))
     return out
 
@@ -358,7 +358,7 @@ def plausibility_error(values_m: np.ndarray) -> str | None:
     for j in range(x.shape[1]):
         col = second_differences(x, j)  # compiled: the finite ones; exact medians by one partition
         if col.size >= 64:
-            noise.append(1.4826 * median_finite(np.abs(col - median_finite(col))) / np.sqrt(6.0))
+            noise.append(1.4826 * median_and_mad(col, overwrite=True)[1] / np.sqrt(6.0))
             if noise[-1] >= PLAUSIBLE_NOISE_MIN_M:  # a laser with a laser's noise: plausible (the rest unread)
                 return None
     cols = [c[np.isfinite(c)] for c in values_m.T]

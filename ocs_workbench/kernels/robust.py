@@ -173,3 +173,26 @@ def median_finite(x: np.ndarray) -> float:
     if n % 2:
         return float(p[k])
     return float((p[:k].max() + p[k]) / 2.0)
+
+
+def median_in_place(p: np.ndarray) -> float:
+    """:func:`median_finite` of ``p`` (1-D float, no NaN), partitioning ``p`` itself (no copy)."""
+    n = p.size
+    if n == 0:
+        return float("nan")
+    k = n // 2
+    p.partition(k)
+    if n % 2:
+        return float(p[k])
+    return float((p[:k].max() + p[k]) / 2.0)
+
+
+def median_and_mad(x: np.ndarray, overwrite: bool = False) -> tuple[float, float]:
+    """``median_finite(x)`` and ``median_finite(np.abs(x - median_finite(x)))`` of a 1-D float
+    ``x`` without NaN, equal to them exactly: ``x`` (or, unless ``overwrite``, one copy) is
+    partitioned, its absolute deviations taken in place and partitioned again; NaN, NaN when empty."""
+    p = x if overwrite else np.array(x, dtype=float)
+    med = median_in_place(p)
+    np.subtract(p, med, out=p)
+    np.abs(p, out=p)
+    return med, median_in_place(p)
