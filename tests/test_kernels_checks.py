@@ -73,7 +73,9 @@ def test_residual_rows_equal_numpy():
     p, off = rng.uniform(0, 200, 500), rng.normal(0, 1e-4, 500)
     p[::9] = np.nan
     vs[::11, 2] = np.nan
-    np.testing.assert_array_equal(residual_rows(vs, g, p, off, True), vs - (p[:, None] * g + off[:, None]))
+    got = residual_rows(vs, g, p, off, True)
+    assert got.flags.f_contiguous
+    np.testing.assert_array_equal(got, vs - (p[:, None] * g + off[:, None]))
     np.testing.assert_array_equal(residual_rows(vs, g, p, off, False), vs - p[:, None] * g)
 
 
@@ -104,6 +106,9 @@ def test_laser_offsets_equal_numpy(n, n_l, seed):
     expected, found_ref = ref.laser_offsets(r, lev, use, FS)
     np.testing.assert_array_equal(got, expected)
     assert found == found_ref
+    got_f, found_f = laser_offsets(np.asfortranarray(r), lev, use, FS)  # the residual as computed: column-major
+    np.testing.assert_array_equal(got_f, expected)
+    assert found_f == found_ref
     if n > 10_000:
         assert any(o.laser == 1 for o in found)  # the step is found
     zeros = np.zeros((n, 2))  # the frame lasers' call: no leverage
@@ -124,6 +129,7 @@ def test_misfit_ratio_equals_numpy(fs):
     got = misfit_ratio(r, sigma, fs, skip)
     expected = ref.misfit_ratio(np.where(skip[:, None], np.nan, r), sigma, fs)
     np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(misfit_ratio(np.asfortranarray(r), sigma, fs, skip), expected)
     np.testing.assert_array_equal(misfit_ratio(r, sigma, fs), ref.misfit_ratio(r, sigma, fs))
     assert np.nanmax(got) > 100 and np.isfinite(got).mean() > 0.5
 
@@ -173,3 +179,14 @@ def test_plausibility_noise_equals_numpy():
            for d in (second_differences(np.ascontiguousarray(x), j) for j in range(5))]  # fmt: skip
     assert got == ref.plausibility_noise(x)
     assert plausibility_error(x) is not None and plausibility_error(x * 1000.0) is None
+
+
+def test_sqrt_below_is_the_root_threshold():
+    from ocs_workbench.kernels.faults import sqrt_below
+
+    rng = np.random.default_rng(10)
+    for limit in np.concatenate([10.0 ** rng.uniform(-12, 3, 300), [1.0, 0.5, 2.0**-20, 5e-324]]):
+        t = sqrt_below(limit)
+        assert np.sqrt(t) >= limit and np.sqrt(np.nextafter(t, 0.0)) < limit
+        v = t * (1 + rng.uniform(-1e-12, 1e-12, 50))
+        np.testing.assert_array_equal(np.sqrt(v) < limit, v < t)

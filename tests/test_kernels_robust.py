@@ -83,6 +83,7 @@ def test_robust_noise_equals_numpy():
     r[:, 4] = np.nan
     r[:50, 3] = 0.0
     got, ref = laser_noise(r, use), reference_noise(r, use)
+    np.testing.assert_array_equal(laser_noise(np.asfortranarray(r), use), got)  # any layout
     np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
     np.testing.assert_allclose(got, ref, rtol=1e-12)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels.faults import clear_together, not_nan, quiet_windows, second_differences
+from ..kernels.faults import clear_together, column_major, not_nan, quiet_windows, second_differences
 from ..kernels.robust import median_and_mad, median_in_place
 
 __all__ = ["FROZEN_NOISE_RATIO", "FROZEN_WINDOW_S", "frozen_mask"]
@@ -34,7 +34,8 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
     out = np.zeros((n, n_l), dtype=bool)
     if n < 4 * w:
         return out
-    x = np.ascontiguousarray(values, dtype=float)
+    x = column_major(np.asarray(values))  # compiled: one pass; each laser's samples contiguous
+    out = np.zeros((n_l, n), dtype=bool).T  # column-major too
     for j in range(n_l):
         d2 = second_differences(x, j)  # compiled: the finite ones
         if d2.size < 64:
@@ -45,4 +46,4 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
         # windows' standard deviation by running sums about the median (for rounding), compiled
         quiet_windows(x, j, median_in_place(not_nan(x, j)), w, FROZEN_NOISE_RATIO * sigma, out)
     clear_together(out)  # (nearly) all lasers quiet at once: a noiseless strip at rest
-    return out
+    return np.ascontiguousarray(out)

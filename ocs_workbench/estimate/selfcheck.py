@@ -96,7 +96,7 @@ def stuck_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
 
 
 def laser_residuals(vs_m: np.ndarray, fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:
-    """Per-laser residual r = v − (P·G(x_L, a) + β), m, shape (n, L); NaN where not fitted."""
+    """Per-laser residual r = v − (P·G(x_L, a) + β), m, shape (n, L) (column-major); NaN where not fitted."""
     a = np.where(np.isfinite(fit.position_m), fit.position_m, 0.0)
     vs, p = np.ascontiguousarray(vs_m, dtype=float), np.ascontiguousarray(fit.force_N, dtype=float)
     off = np.ascontiguousarray(fit.offset_m, dtype=float) if with_offset else p
@@ -118,7 +118,7 @@ def laser_noise(residual_m: np.ndarray, use: np.ndarray) -> np.ndarray:
     + :data:`TYPICAL_MAX_M` (a run the model does not explain anywhere, e.g. swapped columns, is
     not its own yardstick); NaN when too few rows."""
     out = np.full(residual_m.shape[1], np.nan)
-    r, u = np.ascontiguousarray(residual_m, dtype=float), np.ascontiguousarray(use, dtype=bool)
+    r, u = np.asarray(residual_m, dtype=float), np.ascontiguousarray(use, dtype=bool)  # r: any layout
     for j in range(residual_m.shape[1]):
         col, d = noise_samples(r, u, j)  # compiled: the samples in one pass; exact medians, one partition
         if d.size >= 64:
@@ -150,7 +150,7 @@ def misfit_ratio(
     σ·√(1−h), so no degrees-of-freedom factor is needed): near 1 where the model explains the readings."""
     c = max(1, round(MISFIT_CHUNK_S * fs_hz))
     w = max(1, round(MISFIT_WINDOW_S / MISFIT_CHUNK_S)) | 1
-    r = np.ascontiguousarray(residual_m, dtype=float)
+    r = np.asarray(residual_m, dtype=float)  # any layout
     skip = np.zeros(len(r), dtype=bool) if skip is None else np.ascontiguousarray(skip, dtype=bool)
     return misfit_rows(r, np.ascontiguousarray(sigma_m, dtype=float), skip, c, w)  # compiled, one pass
 
@@ -190,7 +190,7 @@ def laser_offsets(
     offset = np.zeros((n, n_l))
     if n_c < 4:
         return offset, []
-    r, h, u = (np.ascontiguousarray(v, dtype=t) for v, t in ((residual_m, float), (lev, float), (use, bool)))
+    r, h, u = (np.asarray(v, dtype=t) for v, t in ((residual_m, float), (lev, float), (use, bool)))  # any layout
     dc = offset_chunk_medians(r, h, u, chunk, n_c)  # compiled, (n_c, L)
     win = max(3, round(OFFSET_WINDOW_S / OFFSET_CHUNK_S) | 1)
     smooth = _nan_running_median(dc, win)

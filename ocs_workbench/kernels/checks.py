@@ -141,10 +141,11 @@ def median_of(a, n):
 
 @njit(cache=True, nogil=True)
 def residual_rows(vs, g, p, off, with_offset):
-    """r = vs − (p·g + off) per row and laser, shape (n, L): the point-load fit's residual (NaN
-    where the fit gave none). ``vs``, ``g`` (n, L); ``p``, ``off`` (n,)."""
+    """r = vs − (p·g + off) per row and laser, shape (n, L), column-major (the self-checks work
+    laser by laser): the point-load fit's residual (NaN where the fit gave none). ``vs``, ``g``
+    (n, L); ``p``, ``off`` (n,)."""
     n, n_l = vs.shape
-    out = np.empty((n, n_l))
+    out = np.empty((n_l, n)).T
     for i in range(n):
         for j in range(n_l):
             f = p[i] * g[i, j]

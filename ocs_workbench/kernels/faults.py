@@ -15,36 +15,34 @@ from numba import njit
 def stuck_rows(values, min_rows, max_repeat_fraction):
     """Samples (n, L) bool inside a run of ≥ ``min_rows`` exactly repeated readings of a laser
     (NaN never repeats), on the lasers that do not repeat values more often than
-    ``max_repeat_fraction`` outside such runs; cleared on rows where more than L − 3 lasers are."""
+    ``max_repeat_fraction`` outside such runs; cleared on rows where more than L − 3 lasers are.
+    Two passes over the rows (every laser at once): the repeats counted, then the long runs set."""
     n, n_l = values.shape
     out = np.zeros((n, n_l), dtype=np.bool_)
-    for j in range(n_l):
-        total = 0  # repeats
-        n_long = 0  # repeats inside long runs
-        i = 0
-        while i < n - 1:
-            if values[i + 1, j] != values[i, j]:
-                i += 1
+    total = np.zeros(n_l, dtype=np.int64)  # repeats
+    n_long = np.zeros(n_l, dtype=np.int64)  # repeats inside long runs
+    start = np.zeros(n_l, dtype=np.int64)  # row where each laser's current run of repeats starts
+    for i in range(n):  # rows i - 1, i compared; a run [a, i) of repeats ends where row i differs (or at the end)
+        for j in range(n_l):
+            if i < n - 1 and values[i + 1, j] == values[i, j]:
                 continue
-            a = i
-            while i < n - 1 and values[i + 1, j] == values[i, j]:
-                i += 1
-            total += i - a
-            if i - a + 1 >= min_rows:
-                n_long += i - a
-        if total - n_long > max_repeat_fraction * max(n - 1 - n_long, 1):
-            continue  # a coarsely quantised laser repeats values anyway: not judged
-        i = 0
-        while i < n - 1:
-            if values[i + 1, j] != values[i, j]:
-                i += 1
+            run = i - start[j]  # repeats in the run values[start .. i]
+            total[j] += run
+            if run + 1 >= min_rows:
+                n_long[j] += run
+            start[j] = i + 1
+    judged = np.empty(n_l, dtype=np.bool_)
+    for j in range(n_l):  # a coarsely quantised laser repeats values anyway: not judged
+        judged[j] = not (total[j] - n_long[j] > max_repeat_fraction * max(n - 1 - n_long[j], 1))
+        start[j] = 0
+    for i in range(n):
+        for j in range(n_l):
+            if i < n - 1 and values[i + 1, j] == values[i, j]:
                 continue
-            a = i
-            while i < n - 1 and values[i + 1, j] == values[i, j]:
-                i += 1
-            if i - a + 1 >= min_rows:
-                for t in range(a, i + 1):
+            if judged[j] and i - start[j] + 1 >= min_rows:
+                for t in range(start[j], i + 1):
                     out[t, j] = True
+            start[j] = i + 1
     clear_together(out)
     return out
 
@@ -93,34 +91,50 @@ def not_nan(values, j):
 
 
 @njit(cache=True, nogil=True)
+def sqrt_below(limit):
+    """The smallest t ≥ 0 with ``np.sqrt(t) >= limit`` (limit > 0): for v ≥ 0, sqrt(v) < limit
+    exactly where v < t (the rounded square root is monotonic), without a root per value."""
+    t = limit * limit
+    while t > 0.0 and np.sqrt(np.nextafter(t, 0.0)) >= limit:
+        t = np.nextafter(t, 0.0)
+    while np.sqrt(t) < limit:
+        t = np.nextafter(t, np.inf)
+    return t
+
+
+@njit(cache=True, nogil=True)
 def quiet_windows(values, j, centre, w, limit, out):
     """Set out[:, j] where a window of ``w`` samples of laser ``j`` of ``values`` (n, L) has a
-    standard deviation below ``limit`` (about ``centre`` by running sums; a window with a sample
-    not finite is not quiet); True if any was."""
+    standard deviation below ``limit`` > 0 (about ``centre`` by running sums, the numpy
+    formulation's order; a window with a sample not finite is not quiet); True if any was."""
     n = values.shape[0]
-    c1 = np.zeros(n + 1)
-    c2 = np.zeros(n + 1)
-    cn = np.zeros(n + 1, dtype=np.int64)
+    c1 = np.empty(n + 1)
+    c2 = np.empty(n + 1)
+    cn = np.empty(n + 1, dtype=np.int64)
+    a1, a2, an = 0.0, 0.0, 0
+    c1[0], c2[0], cn[0] = a1, a2, an
     for i in range(n):
         v = values[i, j]
         ok = np.isfinite(v)
         xf = v - centre if ok else 0.0
-        c1[i + 1] = c1[i] + xf
-        c2[i + 1] = c2[i] + xf * xf
-        cn[i + 1] = cn[i] + (0 if ok else 1)
-    last = -1  # the last quiet window's start
-    found = False
+        a1 += xf
+        a2 += xf * xf
+        an += 0 if ok else 1
+        c1[i + 1], c2[i + 1], cn[i + 1] = a1, a2, an
+    m = max(n - w + 1, 0)
+    quiet = np.empty(m, dtype=np.bool_)
+    t = sqrt_below(limit)  # std < limit  <=>  var < t
+    for s in range(m):
+        s1 = (c1[s + w] - c1[s]) / w
+        var = (c2[s + w] - c2[s]) / w - s1 * s1
+        quiet[s] = (cn[s + w] == cn[s]) & ((var if var > 0.0 else 0.0) < t)
+    last = -w - 1  # the last quiet window's start (none yet)
     for i in range(n):
-        s = i
-        if s <= n - w and cn[s + w] - cn[s] == 0:
-            s1 = (c1[s + w] - c1[s]) / w
-            var = (c2[s + w] - c2[s]) / w - s1 * s1
-            if np.sqrt(var if var > 0.0 else 0.0) < limit:
-                last = s
-                found = True
-        if last >= 0 and last > i - w:
+        if i < m and quiet[i]:
+            last = i
+        if last > i - w:
             out[i, j] = True
-    return found
+    return last >= 0
 
 
 @njit(cache=True, nogil=True)
@@ -140,3 +154,15 @@ def dilate_rows(mask, margin):
             for t in range(max(s - margin, 0), min(i + margin, n)):
                 out[t, j] = True
     return out
+
+
+@njit(cache=True, nogil=True)
+def column_major(x):
+    """A float copy of ``x`` (n, k) in column-major (Fortran) order, shape (n, k): the per-laser
+    passes then read contiguous memory (one pass here instead of one strided pass per laser)."""
+    n, k = x.shape
+    out = np.empty((k, n))
+    for i in range(n):
+        for j in range(k):
+            out[j, i] = x[i, j]
+    return out.T
