@@ -211,3 +211,14 @@ def plausibility_noise(values_m: np.ndarray) -> list[float]:
         if col.size >= 64:
             noise.append(1.4826 * float(np.median(np.abs(col - np.median(col)))) / np.sqrt(6.0))
     return noise
+
+
+def hysteresis(x: np.ndarray, on: float, off: float, min_rows: int) -> np.ndarray:
+    x = np.nan_to_num(x, nan=-np.inf)
+    above_off = x > off
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], above_off.view(np.int8), [0]])))
+    out = np.zeros(len(x), dtype=bool)
+    for a, b in zip(edges[::2], edges[1::2], strict=False):
+        if b - a >= min_rows and (x[a:b] > on).any():
+            out[a:b] = True
+    return out

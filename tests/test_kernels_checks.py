@@ -190,3 +190,15 @@ def test_sqrt_below_is_the_root_threshold():
         assert np.sqrt(t) >= limit and np.sqrt(np.nextafter(t, 0.0)) < limit
         v = t * (1 + rng.uniform(-1e-12, 1e-12, 50))
         np.testing.assert_array_equal(np.sqrt(v) < limit, v < t)
+
+
+def test_hysteresis_equals_numpy():
+    from ocs_workbench.estimate.selfcheck import hysteresis
+
+    rng = np.random.default_rng(11)
+    x = np.abs(rng.standard_cauchy(20000)) * 5
+    x[rng.random(x.size) < 0.05] = np.nan
+    x[100:130], x[-5:] = 60.0, np.inf
+    for on, off, m in ((50.0, 15.0, 100), (50.0, 15.0, 1), (3.0, 1.0, 7)):
+        np.testing.assert_array_equal(hysteresis(x, on, off, m), ref.hysteresis(x, on, off, m))
+    assert hysteresis(np.empty(0), 1.0, 0.5, 3).size == 0

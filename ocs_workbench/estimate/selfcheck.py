@@ -31,7 +31,7 @@ from ..kernels.checks import (
     residual_rows,
     studentised_chunk_medians,
 )
-from ..kernels.faults import second_differences, stuck_rows
+from ..kernels.faults import hysteresis_rows, second_differences, stuck_rows
 from ..kernels.robust import leverage_rows, median_and_mad, noise_samples
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import dilate
@@ -131,14 +131,7 @@ def laser_noise(residual_m: np.ndarray, use: np.ndarray) -> np.ndarray:
 def hysteresis(x: np.ndarray, on: float, off: float, min_rows: int) -> np.ndarray:
     """Rows in stretches where ``x`` rises past ``on``, extended while above ``off``, kept when at
     least ``min_rows`` long; shape (n,) bool (NaN counts as below)."""
-    x = np.nan_to_num(x, nan=-np.inf)
-    above_off = x > off
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], above_off.view(np.int8), [0]])))
-    out = np.zeros(len(x), dtype=bool)
-    for a, b in zip(edges[::2], edges[1::2], strict=False):
-        if b - a >= min_rows and (x[a:b] > on).any():
-            out[a:b] = True
-    return out
+    return hysteresis_rows(np.asarray(x, dtype=float), float(on), float(off), int(min_rows))  # compiled
 
 
 def misfit_ratio(

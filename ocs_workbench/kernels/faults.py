@@ -166,3 +166,24 @@ def column_major(x):
         for j in range(k):
             out[j, i] = x[i, j]
     return out.T
+
+
+@njit(cache=True, nogil=True)
+def hysteresis_rows(x, on, off, min_rows):
+    """Rows (n,) bool in the runs of ``x`` (n,) above ``off`` at least ``min_rows`` long that pass
+    ``on`` somewhere (NaN counts as below)."""
+    n = x.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    i = 0
+    while i < n:
+        if not x[i] > off:
+            i += 1
+            continue
+        a = i
+        peak = False
+        while i < n and x[i] > off:
+            peak |= x[i] > on
+            i += 1
+        if peak and i - a >= min_rows:
+            out[a:i] = True
+    return out
