@@ -9,6 +9,7 @@ import itertools
 
 import numpy as np
 import scipy.ndimage
+from numba import njit
 
 from ocs_workbench.estimate.selfcheck import (
     MISFIT_CHUNK_S,
@@ -221,4 +222,87 @@ def hysteresis(x: np.ndarray, on: float, off: float, min_rows: int) -> np.ndarra
     for a, b in zip(edges[::2], edges[1::2], strict=False):
         if b - a >= min_rows and (x[a:b] > on).any():
             out[a:b] = True
+    return out
+
+
+# the leverage kernel's generic (L, k) formulation (at cbce63c): the production kernel must equal it bit for bit
+@njit(cache=False)
+def invert_small(a, inv):
+    """``inv`` = a⁻¹ for a small square ``a`` (k, k), destroyed (Gauss–Jordan, partial pivoting)."""
+    k = a.shape[0]
+    for r in range(k):
+        for c in range(k):
+            inv[r, c] = 1.0 if r == c else 0.0
+    for c in range(k):
+        piv = c
+        for r in range(c + 1, k):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if piv != c:
+            for t in range(k):
+                a[c, t], a[piv, t] = a[piv, t], a[c, t]
+                inv[c, t], inv[piv, t] = inv[piv, t], inv[c, t]
+        d = a[c, c]
+        for t in range(k):
+            a[c, t] /= d
+            inv[c, t] /= d
+        for r in range(k):
+            if r != c:
+                f = a[r, c]
+                if f != 0.0:
+                    for t in range(k):
+                        a[r, t] -= f * a[c, t]
+                        inv[r, t] -= f * inv[c, t]
+
+
+@njit(cache=False)
+def leverage_generic(g, dg, p, with_offset, ridge):
+    """Diagonal of the linearised hat matrix of the point-load fit at each laser, shape (n, L).
+
+    Parameters
+    ----------
+    g, dg : ndarray, shape (n, L)
+        G(x_L, a) and dG/da at the fitted positions.
+    p : ndarray, shape (n,)
+        Fitted force (0 where none).
+    with_offset : bool
+        A third, constant column (the frame heave).
+    ridge : float
+        Added to the normal matrix's diagonal (the columns are normalised to unit length first).
+    """
+    n, n_l = g.shape
+    k = 3 if with_offset else 2
+    out = np.empty((n, n_l))
+    jac = np.empty((n_l, k))
+    jtj = np.empty((k, k))
+    inv = np.empty((k, k))
+    for i in range(n):
+        for j in range(n_l):
+            jac[j, 0] = g[i, j]
+            jac[j, 1] = p[i] * dg[i, j]
+            if with_offset:
+                jac[j, 2] = 1.0
+        for c in range(k):
+            s = 0.0
+            for j in range(n_l):
+                s += jac[j, c] ** 2
+            norm = np.sqrt(s)
+            if norm > 0:
+                for j in range(n_l):
+                    jac[j, c] /= norm
+        for a in range(k):
+            for b in range(k):
+                s = 0.0
+                for j in range(n_l):
+                    s += jac[j, a] * jac[j, b]
+                jtj[a, b] = s + (ridge if a == b else 0.0)
+        invert_small(jtj, inv)
+        for j in range(n_l):
+            h = 0.0
+            for b in range(k):
+                s = 0.0
+                for a in range(k):
+                    s += jac[j, a] * inv[a, b]
+                h += s * jac[j, b]
+            out[i, j] = h
     return out

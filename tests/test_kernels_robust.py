@@ -64,6 +64,9 @@ def test_leverage_equals_numpy(default_config, with_offset):
     got = leverage_rows(g, dg, p, with_offset, 1e-9)
     np.testing.assert_allclose(got, reference_leverage(g, dg, p, with_offset), rtol=1e-9, atol=1e-12)
     assert np.allclose(got.sum(axis=1)[1::7], 3 if with_offset else 2)  # trace = the unknowns
+    from selfcheck_reference import leverage_generic
+
+    np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))  # bit for bit
 
 
 def test_chunk_median_equals_numpy():

@@ -57,42 +57,62 @@ def leverage_rows(g, dg, p, with_offset, ridge):
         A third, constant column (the frame heave).
     ridge : float
         Added to the normal matrix's diagonal (the columns are normalised to unit length first).
+
+    The Jacobian's columns [G, P·∂G/∂a, 1] held as two vectors and a constant, the normal matrix's
+    upper triangle mirrored: the operations of the generic (L, k) formulation in its order, so equal
+    to it bit for bit (tests/test_kernels_robust.py), in fewer passes.
     """
     n, n_l = g.shape
     k = 3 if with_offset else 2
     out = np.empty((n, n_l))
-    jac = np.empty((n_l, k))
+    j0 = np.empty(n_l)
+    j1 = np.empty(n_l)
     jtj = np.empty((k, k))
     inv = np.empty((k, k))
     for i in range(n):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
         for j in range(n_l):
-            jac[j, 0] = g[i, j]
-            jac[j, 1] = p[i] * dg[i, j]
-            if with_offset:
-                jac[j, 2] = 1.0
-        for c in range(k):
-            s = 0.0
-            for j in range(n_l):
-                s += jac[j, c] ** 2
-            norm = np.sqrt(s)
-            if norm > 0:
-                for j in range(n_l):
-                    jac[j, c] /= norm
-        for a in range(k):
-            for b in range(k):
-                s = 0.0
-                for j in range(n_l):
-                    s += jac[j, a] * jac[j, b]
-                jtj[a, b] = s + (ridge if a == b else 0.0)
+            j0[j] = g[i, j]
+            j1[j] = p[i] * dg[i, j]
+            s0 += j0[j] ** 2
+            s1 += j1[j] ** 2
+            s2 += 1.0
+        n0, n1, c2 = np.sqrt(s0), np.sqrt(s1), 1.0  # the constant column: 1/√L after normalising
+        for j in range(n_l):
+            if n0 > 0:
+                j0[j] /= n0
+            if n1 > 0:
+                j1[j] /= n1
+        if with_offset and np.sqrt(s2) > 0:
+            c2 /= np.sqrt(s2)
+        t00 = t01 = t11 = t02 = t12 = t22 = 0.0
+        for j in range(n_l):
+            t00 += j0[j] * j0[j]
+            t01 += j0[j] * j1[j]
+            t11 += j1[j] * j1[j]
+            t02 += j0[j] * c2
+            t12 += j1[j] * c2
+            t22 += c2 * c2
+        jtj[0, 0], jtj[1, 1] = t00 + ridge, t11 + ridge
+        jtj[0, 1] = jtj[1, 0] = t01 + 0.0
+        if with_offset:
+            jtj[0, 2] = jtj[2, 0] = t02 + 0.0
+            jtj[1, 2] = jtj[2, 1] = t12 + 0.0
+            jtj[2, 2] = t22 + ridge
         _invert(jtj, inv)
         for j in range(n_l):
-            h = 0.0
-            for b in range(k):
-                s = 0.0
-                for a in range(k):
-                    s += jac[j, a] * inv[a, b]
-                h += s * jac[j, b]
-            out[i, j] = h
+            a0, a1 = j0[j], j1[j]
+            if with_offset:
+                u0 = ((0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]) + c2 * inv[2, 0]
+                u1 = ((0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]) + c2 * inv[2, 1]
+                u2 = ((0.0 + a0 * inv[0, 2]) + a1 * inv[1, 2]) + c2 * inv[2, 2]
+                out[i, j] = ((0.0 + u0 * a0) + u1 * a1) + u2 * c2
+            else:
+                u0 = (0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]
+                u1 = (0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]
+                out[i, j] = (0.0 + u0 * a0) + u1 * a1
     return out
 
 
