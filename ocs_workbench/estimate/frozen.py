@@ -34,7 +34,7 @@ def frozen_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
     out = np.zeros((n, n_l), dtype=bool)
     if n < 4 * w:
         return out
-    x = column_major(np.asarray(values))  # compiled: one pass; each laser's samples contiguous
+    x = column_major(np.asarray(values, dtype=float))  # compiled: one pass; each laser's samples contiguous
     out = np.zeros((n_l, n), dtype=bool).T  # column-major too
     for j in range(n_l):
         d2 = second_differences(x, j)  # compiled: the finite ones

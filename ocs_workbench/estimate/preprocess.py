@@ -186,7 +186,7 @@ def clean_lasers(
     multi_min_jump : float, optional
         Smallest jump of a multi-laser spike (same unit as ``x``); None: none removed.
     """
-    x, dropout = finite_copy(np.asarray(x))  # compiled: a copy, NaN where not finite
+    x, dropout = finite_copy(np.asarray(x, dtype=float))  # compiled: a copy, NaN where not finite
     n_l = x.shape[1]
     spike, multi = find_spikes(
         x, spike_threshold, mad_factor, max_simultaneous=max(1, n_l // 3), row_offset=row_offset,
