@@ -11,9 +11,10 @@ from ocs_workbench.estimate.selfcheck import laser_noise
 from ocs_workbench.kernels.robust import (
     chunk_nanmedian,
     leverage_rows,
+    median_and_mad,
     median_finite,
+    median_in_place,
     running_median_nearest,
-    window_std,
 )
 from ocs_workbench.model.response import build_model
 
@@ -63,6 +64,9 @@ def test_leverage_equals_numpy(default_config, with_offset):
     got = leverage_rows(g, dg, p, with_offset, 1e-9)
     np.testing.assert_allclose(got, reference_leverage(g, dg, p, with_offset), rtol=1e-9, atol=1e-12)
     assert np.allclose(got.sum(axis=1)[1::7], 3 if with_offset else 2)  # trace = the unknowns
+    from selfcheck_reference import leverage_generic
+
+    np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))  # bit for bit
 
 
 def test_chunk_median_equals_numpy():
@@ -82,6 +86,7 @@ def test_robust_noise_equals_numpy():
     r[:, 4] = np.nan
     r[:50, 3] = 0.0
     got, ref = laser_noise(r, use), reference_noise(r, use)
+    np.testing.assert_array_equal(laser_noise(np.asfortranarray(r), use), got)  # any layout
     np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
     np.testing.assert_allclose(got, ref, rtol=1e-12)
 
@@ -109,20 +114,19 @@ def test_median_finite_equals_numpy(n):
     assert np.isnan(median_finite(np.empty(0)))
 
 
-def test_window_std_equals_numpy_running_sums():
-    """The frozen-reading check's window std: exactly the cumulative-sum formulation, NaN windows."""
-    rng = np.random.default_rng(1)
-    x = 0.3 + np.cumsum(rng.standard_normal(30000)) * 1e-6
-    x[rng.integers(0, 30000, 80)] = np.nan
-    x[1000:1200] = 0.3
-    ok = np.isfinite(x)
-    for w in (8, 100):
-        xf = np.where(ok, x - np.nanmedian(x), 0.0)
-        c1, c2 = np.concatenate([[0.0], np.cumsum(xf)]), np.concatenate([[0.0], np.cumsum(xf * xf)])
-        cn = np.concatenate([[0], np.cumsum(~ok)])
-        var = np.maximum((c2[w:] - c2[:-w]) / w - ((c1[w:] - c1[:-w]) / w) ** 2, 0.0)
-        expected = np.where(cn[w:] - cn[:-w] == 0, np.sqrt(var), np.nan)
-        np.testing.assert_array_equal(window_std(x, float(np.nanmedian(x)), w), expected)
+@pytest.mark.parametrize("n", [1, 2, 3, 64, 4096, 100001, 100000])
+def test_median_and_mad_equal_numpy(n):
+    """The median and the MAD on one array partitioned in place: exactly numpy's."""
+    rng = np.random.default_rng(n + 1)
+    for x in (rng.standard_normal(n) * 1e-6, np.round(rng.standard_normal(n), 1), np.cumsum(rng.standard_normal(n))):
+        med = float(np.median(x))
+        expected = (med, float(np.median(np.abs(x - med))))
+        assert median_and_mad(x) == expected
+        y = x.copy()
+        assert median_and_mad(y, overwrite=True) == expected
+        y = x.copy()
+        assert median_in_place(y) == med
+    assert all(np.isnan(median_and_mad(np.empty(0))))
 
 
 def test_line_normal_equations_equal_numpy(default_config):
