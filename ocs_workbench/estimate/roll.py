@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels.roll import line_normal_rows
+from ..kernels.roll import load_and_line_rows
 from .pointload import GreenTable, PointLoadFit
 
 __all__ = ["ROLL_SMOOTH_S", "line_error", "roll_identifiable", "roll_slope"]
@@ -48,16 +48,14 @@ def _load_and_line(table: GreenTable, v, p, a, b0, b1, x, a_range_m):
     """Gauss–Newton steps of one load (P, a) with a line b0 + b1·x under the lasers, per row.
 
     ``v`` (m, L) deflection, m; ``p``, ``a``, ``b0``, ``b1`` (m,) the start; ``x`` (L,) laser
-    positions, m. Returns the fitted (p N, a m, b0 m, b1) after :data:`ROLL_ITERATIONS` steps.
+    positions, m. Returns the fitted (p N, a m, b0 m, b1) after :data:`ROLL_ITERATIONS` steps
+    (one compiled pass: :func:`~ocs_workbench.kernels.roll.load_and_line_rows`).
     """
-    for _ in range(ROLL_ITERATIONS):  # compiled normal equations, LAPACK's solve
-        g, dg = table.with_slope(a)
-        s, rhs, d = line_normal_rows(v, g, dg, p, b0, b1, x, RIDGE)
-        step = np.linalg.solve(s, rhs[..., None])[..., 0] / d
-        p = np.maximum(p + step[:, 0], 0.0)
-        a = np.clip(a + np.clip(step[:, 1], -0.05, 0.05), a_range_m[0], a_range_m[1])
-        b0, b1 = b0 + step[:, 2], b1 + step[:, 3]
-    return p, a, b0, b1
+    f = np.ascontiguousarray
+    return load_and_line_rows(f(v, dtype=float), table.coefficients(np.arange(len(x))), table.nodes_m,
+                              table.inv_h_per_m, f(p, dtype=float), f(a, dtype=float), f(b0, dtype=float),
+                              f(b1, dtype=float), f(x, dtype=float), RIDGE, float(a_range_m[0]),
+                              float(a_range_m[1]), ROLL_ITERATIONS)  # fmt: skip
 
 
 def roll_slope(

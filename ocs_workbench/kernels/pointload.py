@@ -24,6 +24,10 @@ def _green_and_slope(coef, nodes, inv_h, a, g, dg):
         dg[j] = ((c2 * 2 + c3 * (3 * s)) * s + c1) * inv_h[e]
 
 
+#: public name of the per-point evaluation, for the other kernels (:mod:`.roll`)
+green_and_slope_at = _green_and_slope
+
+
 @njit(cache=True, nogil=True)
 def _centre(x):
     mean = 0.0

@@ -1,0 +1,75 @@
+"""The fit path's kernels (LAPACK-order small solves, the load-and-line Gauss–Newton) against the
+numpy formulation they replace, bit for bit, on dirty data (noise, outliers, small loads, contact
+points at the strip's ends)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ocs_workbench.estimate.pointload import GreenTable
+from ocs_workbench.kernels.linsolve import solve_rows
+from ocs_workbench.kernels.roll import load_and_line_rows
+from ocs_workbench.model.response import build_model
+
+
+def reference_load_and_line(table, v, p, a, b0, b1, x, a_range_m, ridge=1e-9, n_iter=3):
+    """The numpy formulation: Jacobian [G, P·∂G/∂a, 1, x], column-scaled normal equations with a
+    ridge, LAPACK's solve; P ≥ 0, the step in a within ±5 cm, a within the range."""
+    for _ in range(n_iter):
+        g, dg = table.with_slope(a)
+        jac = np.stack([g, p[:, None] * dg, np.ones_like(g), np.ones_like(g) * x[None, :]], axis=-1)
+        r = v - p[:, None] * g - b0[:, None] - b1[:, None] * x[None, :]
+        jtj = np.einsum("mlk,mlj->mkj", jac, jac)
+        rhs = np.einsum("mlk,ml->mk", jac, r)
+        d = np.sqrt(np.maximum(np.einsum("mkk->mk", jtj), 1e-300))
+        s = jtj / (d[:, :, None] * d[:, None, :]) + ridge * np.eye(4)
+        step = np.linalg.solve(s, (rhs / d)[..., None])[..., 0] / d
+        p = np.maximum(p + step[:, 0], 0.0)
+        a = np.clip(a + np.clip(step[:, 1], -0.05, 0.05), a_range_m[0], a_range_m[1])
+        b0, b1 = b0 + step[:, 2], b1 + step[:, 3]
+    return p, a, b0, b1
+
+
+def _dirty_rows(cfg, m, seed):
+    table = GreenTable(build_model(cfg), cfg.sensors.laser_x_m)
+    x = table.laser_x_m
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-0.6, 0.6, m)  # past the outer lasers too (the roll is not identifiable there)
+    p = np.where(rng.random(m) < 0.1, rng.uniform(0.0, 2.0, m), rng.uniform(20.0, 250.0, m))
+    v = p[:, None] * table(a) + rng.normal(0, 2e-4, (m, 1)) + rng.normal(0, 3e-4, (m, 1)) * x[None, :]
+    v += rng.normal(0, 5e-6, v.shape)
+    spikes = rng.random(v.shape) < 0.01
+    v[spikes] += rng.normal(0, 2e-3, spikes.sum())  # outliers
+    p_start = np.maximum(p + rng.normal(0, 10.0, m), 0.0)
+    a_start = np.clip(a + rng.normal(0, 0.02, m), -0.6, 0.6)
+    return table, x, v, p_start, a_start
+
+
+def test_load_and_line_equals_numpy(default_config):
+    table, x, v, p, a = _dirty_rows(default_config, 3000, 7)
+    zero = np.zeros(len(p))
+    ref = reference_load_and_line(table, v, p, a, zero, zero.copy(), x, (-0.6, 0.6))
+    got = load_and_line_rows(v, table.coefficients(np.arange(len(x))), table.nodes_m, table.inv_h_per_m,
+                             p, a, zero, zero.copy(), x, 1e-9, -0.6, 0.6, 3)  # fmt: skip
+    for r, k in zip(ref, got, strict=True):
+        np.testing.assert_array_equal(k, r)
+
+
+def test_small_solve_equals_lapack():
+    """Scaled normal systems (near-singular ones too, the ridge keeping them regular) and general
+    ones: the compiled solve equals ``np.linalg.solve`` on this machine's OpenBLAS bit for bit,
+    and to rounding anywhere (1e-8 relative bounds the near-singular ones)."""
+    rng = np.random.default_rng(3)
+    m = 5000
+    j = rng.normal(size=(m, 5, 4)) * np.array([1.0, 1e-3, 1.0, 0.2])
+    j[: m // 10, :, 3] = j[: m // 10, :, 2] * 0.3 + 1e-7 * j[: m // 10, :, 3]  # nearly dependent columns
+    s = np.einsum("mlk,mlj->mkj", j, j)
+    d = np.sqrt(np.einsum("mkk->mk", s))
+    s = s / (d[:, :, None] * d[:, None, :]) + 1e-9 * np.eye(4)
+    b = rng.normal(size=(m, 4))
+    general = rng.normal(size=(m, 3, 3))
+    for mat, rhs in ((s, b), (general, b[:, :3])):
+        ref = np.linalg.solve(mat, rhs[..., None])[..., 0]
+        got = solve_rows(np.ascontiguousarray(mat), np.ascontiguousarray(rhs))
+        np.testing.assert_allclose(got, ref, rtol=1e-12 * 1e4, atol=0)
+        assert np.mean(got == ref) > 0.999, np.mean(got == ref)
