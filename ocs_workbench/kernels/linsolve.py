@@ -31,7 +31,7 @@ def fma(typingctx, a, b, c):
     return sig, codegen
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def solve_small(s, rhs, out, work, piv):
     """``out`` (k,) = s⁻¹·rhs for one system ``s`` (k, k) (not modified), as OpenBLAS's ``gesv``.
 

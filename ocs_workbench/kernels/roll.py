@@ -16,7 +16,7 @@ from .linsolve import solve_small
 from .pointload import green_and_slope_at
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def normal_row(v, g, dg, p, c0, c1, x, ridge, s, b, d, jac, jtj, rhs):
     """One row of :func:`line_normal_rows`: ``v``, ``g``, ``dg`` (L,), scalars ``p``, ``c0``, ``c1``;
     into ``s`` (4, 4), ``b`` (4,), ``d`` (4,) (``jac`` (L, 4), ``jtj`` (4, 4), ``rhs`` (4,) scratch)."""
