@@ -73,3 +73,23 @@ def test_small_solve_equals_lapack():
         got = solve_rows(np.ascontiguousarray(mat), np.ascontiguousarray(rhs))
         np.testing.assert_allclose(got, ref, rtol=1e-12 * 1e4, atol=0)
         assert np.mean(got == ref) > 0.999, np.mean(got == ref)
+
+
+def test_abs_max_second_difference_equals_numpy():
+    """The strip acceleration's largest |·| per row: against the (n, L) differences, masked, with
+    NaN readings, excluded samples and rows with nothing left."""
+    from ocs_workbench.estimate.filters import second_difference
+    from ocs_workbench.kernels.tables import abs_max_second_difference
+
+    rng = np.random.default_rng(11)
+    n, n_l = 4001, 5
+    y = np.cumsum(rng.normal(0, 1e-5, (n, n_l)), axis=0)
+    y[rng.random(y.shape) < 0.005] = np.nan
+    excluded = rng.random(y.shape) < 0.2
+    excluded[100:120] = True  # rows with no laser left
+    accel = second_difference(y, 5000.0)
+    accel[excluded] = np.nan
+    ref = np.where(np.isfinite(accel), np.abs(accel), -1.0).max(axis=1)
+    ref[ref < 0] = np.nan
+    got = abs_max_second_difference(np.ascontiguousarray(y.T), 5000.0**2, excluded)
+    np.testing.assert_array_equal(got, ref)

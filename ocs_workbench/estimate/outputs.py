@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..kernels.tables import abs_max_second_difference
 from ..model.fe import StripModel
 from ..model.tables import mode_shape_table, self_flexibility_table
 from ..rows import time_gaps
@@ -56,8 +57,7 @@ def band_limited(fit: PointLoadFit, fs_hz: float, cfg: Config) -> BandLimited:
     a_raw = fill_rows(fit.position_m, solved)
     p_wide = lowpass(p_raw, fs, min(est.force_band_hz, 0.45 * fs), order)
     stats_band = min(est.stats_band_hz, 0.45 * fs)
-    p_stats = lowpass(p_raw, fs, stats_band, order)
-    moment = lowpass(p_raw * a_raw, fs, stats_band, order)
+    p_stats, moment = lowpass(np.stack([p_raw, p_raw * a_raw]), fs, stats_band, order, axis=1)  # one pass, two channels
     with np.errstate(invalid="ignore", divide="ignore"):
         a_stats = np.where(p_stats > MIN_CONTACT_N, moment / p_stats, np.nan)
     a_stats = np.clip(a_stats, -half, half)
@@ -138,9 +138,13 @@ def strip_acceleration_max(
     if not finite.all():
         y_fill = np.where(np.isfinite(y_fill), y_fill, fill_rows(y_fill, finite))
     a_band = min(cfg.detection.accel_band_hz, 0.45 * fs_hz)
-    accel = band_limited_acceleration(y_fill, fs_hz, a_band, cfg.estimation.filter_order)
-    accel[dilate(missing, margin_rows(fs_hz, a_band))] = np.nan
-    mag = np.where(np.isfinite(accel), np.abs(accel), -1.0)
-    accel_max = mag.max(axis=1)
-    accel_max[accel_max < 0] = np.nan
-    return accel_max
+    if len(y_fill) < 3:  # (the kernel needs three rows; the contract's function says what then)
+        accel = band_limited_acceleration(y_fill, fs_hz, a_band, cfg.estimation.filter_order)
+        accel[dilate(missing, margin_rows(fs_hz, a_band))] = np.nan
+        accel_max = np.where(np.isfinite(accel), np.abs(accel), -1.0).max(axis=1)
+        accel_max[accel_max < 0] = np.nan
+        return accel_max
+    # the band-limited acceleration's largest |·| per row, in one pass over the filtered heights
+    smooth = lowpass(y_fill, fs_hz, a_band, cfg.estimation.filter_order)  # (n, L), a view of (L, n)
+    excluded = dilate(missing, margin_rows(fs_hz, a_band))
+    return abs_max_second_difference(np.ascontiguousarray(smooth.T), fs_hz * fs_hz, excluded)

@@ -55,3 +55,24 @@ def second_difference_rows(x, fs2):
         out[0, j] = out[1, j]
         out[n - 1, j] = out[n - 2, j]
     return out
+
+
+@njit(cache=True, nogil=True)
+def abs_max_second_difference(xt, fs2, excluded):
+    """Per row of ``excluded`` (n, m) bool: the largest |second central difference| (the end rows
+    repeated, as :func:`second_difference_rows`) of the columns of ``xt`` (m, n) — the signals
+    as rows — over the finite, not excluded columns; NaN where none is left. One pass instead of
+    the (n, m) differences, a mask, |·| and the maximum as temporaries."""
+    m, n = xt.shape
+    out = np.empty(n)
+    for i in range(n):
+        c = min(max(i, 1), n - 2)  # the end rows repeat their neighbours' differences
+        best = -1.0
+        for j in range(m):
+            if excluded[i, j]:
+                continue
+            v = ((xt[j, c] * -2.0 + xt[j, c + 1]) + xt[j, c - 1]) * fs2
+            if np.isfinite(v) and abs(v) > best:
+                best = abs(v)
+        out[i] = best if best >= 0.0 else np.nan
+    return out
