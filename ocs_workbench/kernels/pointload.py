@@ -13,7 +13,7 @@ from numba import njit
 from .tables import element_of
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _green_and_slope(coef, nodes, inv_h, a, g, dg):
     """G(x_L, a) and dG/da into ``g``, ``dg`` (L,) from the cubic coefficients (n_el, 4, L)."""
     e = element_of(nodes, a)
@@ -28,7 +28,7 @@ def _green_and_slope(coef, nodes, inv_h, a, g, dg):
 green_and_slope_at = _green_and_slope
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _centre(x):
     mean = 0.0
     for j in range(x.shape[0]):
