@@ -126,7 +126,8 @@ def white_noise_m(deflection_m: np.ndarray, max_rows: int = 100_000) -> float:
     """Robust σ of each laser's white noise (rms over lasers), m: 1.4826·MAD(Δ²)/√6, from at
     most ``max_rows`` evenly spread second differences."""
     every = max(1, (len(deflection_m) - 2) // max_rows)
-    d2 = (deflection_m[2:] - 2 * deflection_m[1:-1] + deflection_m[:-2])[::every]
+    at = np.arange(0, max(len(deflection_m) - 2, 0), every)  # only the differences used
+    d2 = deflection_m[at + 2] - 2 * deflection_m[at + 1] + deflection_m[at]
     sig = []
     for j in range(d2.shape[1]):
         col = d2[:, j][np.isfinite(d2[:, j])]
