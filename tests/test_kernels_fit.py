@@ -93,3 +93,27 @@ def test_abs_max_second_difference_equals_numpy():
     ref[ref < 0] = np.nan
     got = abs_max_second_difference(np.ascontiguousarray(y.T), 5000.0**2, excluded)
     np.testing.assert_array_equal(got, ref)
+
+
+def test_line_minus_and_free_line_at_equal_numpy():
+    """The relative deflection from a line, and the free frame's line on some rows only: against
+    the numpy expressions they replace (NaN lines and heights, unsolved rows)."""
+    from ocs_workbench.estimate.frames import free_line, free_line_at
+    from ocs_workbench.estimate.pointload import PointLoadFit
+    from ocs_workbench.kernels.frame import line_minus
+
+    rng = np.random.default_rng(5)
+    n = 3000
+    x = np.array([-0.4, -0.2, 0.0, 0.2, 0.4])
+    line = rng.normal(0, 1e-3, (n, 2))
+    line[rng.random(n) < 0.02] = np.nan
+    y = rng.normal(1.2, 1e-3, (n, 5))
+    y[rng.random(y.shape) < 0.02] = np.nan
+    np.testing.assert_array_equal(line_minus(line, x, y), line[:, :1] + line[:, 1:] * x[None, :] - y)
+    force = rng.uniform(0, 200, n)
+    rows = rng.random(n) < 0.1
+    slope = rng.normal(0, 1e-3, n)
+    for unsolved in (0.0, 0.3, 1.0):
+        f = np.where(rng.random(n) < unsolved, np.nan, force)
+        fit = PointLoadFit(f, f, rng.normal(0, 1e-3, n), f, np.zeros(n, dtype=int))
+        np.testing.assert_array_equal(free_line_at(fit, slope, rows), free_line(fit, slope)[rows])

@@ -20,7 +20,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .frames import FitPasses, RollOf, SpringBases, free_line
+from ..kernels.frame import line_minus
+from .frames import FitPasses, RollOf, SpringBases, free_line_at
 from .pointload import PointLoadFit
 
 __all__ = ["FallbackSolve", "merge_fits", "with_free_rows"]
@@ -69,11 +70,11 @@ def with_free_rows(
 
     def line_with(fit: PointLoadFit, slope: np.ndarray) -> np.ndarray:
         out = line.copy()
-        out[free] = free_line(fit, slope)[free]
+        out[free] = free_line_at(fit, slope, free)
         return out
 
     def v_rel(ln: np.ndarray) -> np.ndarray:
-        return ln[:, :1] + ln[:, 1:] * x[None, :] - y
+        return line_minus(np.ascontiguousarray(ln), x, np.ascontiguousarray(y, dtype=float))
 
     zero = np.zeros(len(y))
     first, _, _ = solve("free", bases.deflection_m, -y, free)

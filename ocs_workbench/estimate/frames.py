@@ -22,7 +22,7 @@ import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError, ModelError
-from ..kernels.frame import frame_deflection
+from ..kernels.frame import frame_deflection, line_minus
 from .modal import fill_rows
 from .pointload import PointLoadFit
 from .preprocess import LaserCleaner
@@ -38,6 +38,7 @@ __all__ = [
     "frame_line",
     "frame_mode",
     "free_line",
+    "free_line_at",
     "tare_ranges",
 ]
 
@@ -233,7 +234,7 @@ class FreeFrame:
         if roll_of is not None:  # the roll from a pass with the damping (its pitch reads as roll otherwise)
             slope = roll_of(vs, fit)
             line = free_line(fit, slope)
-            v_rel = line[:, :1] + line[:, 1:] * x_l[None, :] - laser_height_m
+            v_rel = line_minus(line, np.asarray(x_l, dtype=float), np.ascontiguousarray(laser_height_m, dtype=float))
             heave = fit
             fit, q_dyn, _ = solve(v_rel, bases.deflection_m - slope[:, None] * x_l[None, :])
             fit, slope = keep_unloaded(heave, fit, slope)
@@ -265,6 +266,21 @@ def free_line(fit: PointLoadFit, slope: np.ndarray) -> np.ndarray:
     """The frame line (b0 m, b1 m/m) per row, shape (n, 2), from a free-frame fit's heave offset β
     and the roll β₁ the lasers see (b = −(β + β₁·x)); rows not solved take their neighbours' β."""
     return np.stack([-fill_rows(fit.offset_m, np.isfinite(fit.force_N)), -slope], axis=1)
+
+
+def free_line_at(fit: PointLoadFit, slope: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``free_line(fit, slope)[rows]`` (k, 2) for the rows ``rows`` (n,) bool, computed there only
+    (the fill of unsolved rows is a pointwise interpolation: the same values)."""
+    solved = np.isfinite(fit.force_N)
+    offset = np.asarray(fit.offset_m, dtype=float)
+    if solved.all():
+        b0 = offset[rows]
+    elif not solved.any():
+        b0 = np.zeros(int(np.count_nonzero(rows)))
+    else:
+        idx = np.flatnonzero(solved)
+        b0 = np.interp(np.flatnonzero(rows), idx, offset[idx])
+    return np.stack([-b0, -np.asarray(slope)[rows]], axis=1)
 
 
 _MODES = {"measured": MeasuredFrame, "fixed": FixedFrame, "free": FreeFrame}

@@ -48,3 +48,18 @@ def frame_deflection(frame_h, xf, x_l, laser_h):
         for j in range(n_l):
             v[i, j] = (b0 + b1 * x_l[j]) - laser_h[i, j]
     return line, ok, v
+
+
+@njit(cache=True, nogil=True)
+def line_minus(line, x_l, laser_h):
+    """(b0 + b1·x_L) − y_L per row, shape (n, L), from the line (n, 2) (b0 m, b1 m/m), the
+    lasers' positions ``x_l`` (L,) and heights ``laser_h`` (n, L): numpy's
+    ``line[:, :1] + line[:, 1:] * x_l - laser_h`` in one pass, without its two temporaries."""
+    n, n_l = laser_h.shape
+    v = np.empty((n, n_l))
+    for i in range(n):
+        b0 = line[i, 0]
+        b1 = line[i, 1]
+        for j in range(n_l):
+            v[i, j] = (b0 + b1 * x_l[j]) - laser_h[i, j]
+    return v
