@@ -134,9 +134,13 @@ def grid_start_rows(v, g_grid, gg, grid, with_offset):
         The first grid position of least misfit ‖v − P·g‖² (v centred with the offset) and P there.
     """
     m, n_l = v.shape
+    n_k = grid.shape[0]
     a_out = np.empty(m)
     p_out = np.empty(m)
     vr = np.empty(n_l)
+    g_t = np.ascontiguousarray(g_grid.T)  # (L, k): the grid positions innermost, in SIMD lanes
+    gv = np.empty(n_k)
+    f = np.empty(n_k)
     for i in range(m):
         for j in range(n_l):
             vr[j] = v[i, j]
@@ -145,17 +149,20 @@ def grid_start_rows(v, g_grid, gg, grid, with_offset):
         vv = 0.0
         for j in range(n_l):
             vv += vr[j] * vr[j]
+        for k in range(n_k):  # Σ_j vr_j·g_kj in the order of j for every k (as one k at a time)
+            gv[k] = 0.0
+        for j in range(n_l):
+            for k in range(n_k):
+                gv[k] += vr[j] * g_t[j, k]
+        for k in range(n_k):
+            gv[k] = max(gv[k], 0.0)  # the wire only pushes: P >= 0
+            f[k] = vv - gv[k] * gv[k] / gg[k]
         best = np.inf
         kb = 0
-        pb = 0.0
-        for k in range(grid.shape[0]):
-            gv = 0.0
-            for j in range(n_l):
-                gv += vr[j] * g_grid[k, j]
-            gv = max(gv, 0.0)  # the wire only pushes: P >= 0
-            f = vv - gv * gv / gg[k]
-            if f < best:
-                best, kb, pb = f, k, gv / gg[k]
+        for k in range(n_k):  # the first least misfit
+            if f[k] < best:
+                best, kb = f[k], k
+        pb = gv[kb] / gg[kb] if best < np.inf else 0.0
         a_out[i] = grid[kb]
         p_out[i] = pb
     return a_out, p_out
