@@ -17,31 +17,45 @@ from .pointload import green_and_slope_at
 
 
 @njit(cache=True, nogil=True, inline="always")
-def normal_row(v, g, dg, p, c0, c1, x, ridge, s, b, d, jac, jtj, rhs):
+def normal_row(v, g, dg, p, c0, c1, x, ridge, s, b, d, jtj, rhs):
     """One row of :func:`line_normal_rows`: ``v``, ``g``, ``dg`` (L,), scalars ``p``, ``c0``, ``c1``;
-    into ``s`` (4, 4), ``b`` (4,), ``d`` (4,) (``jac`` (L, 4), ``jtj`` (4, 4), ``rhs`` (4,) scratch)."""
+    into ``s`` (4, 4), ``b`` (4,), ``d`` (4,) (``jtj`` (4, 4), ``rhs`` (4,) scratch)."""
     n_l = v.shape[0]
+    # JᵀJ's ten distinct sums and Jᵀr, each over the lasers in order (J = [g, p·dg, 1, x]; a
+    # product with the column of ones is exact, so it is left out, and JᵀJ is symmetric)
+    s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
+    r0 = r1 = r2 = r3 = 0.0
     for t in range(n_l):
-        jac[t, 0] = g[t]
-        jac[t, 1] = p * dg[t]
-        jac[t, 2] = 1.0
-        jac[t, 3] = x[t]
-    for k in range(4):
-        rhs[k] = 0.0
-        for j in range(4):
-            jtj[k, j] = 0.0
-    for t in range(n_l):
+        j0 = g[t]
+        j1 = p * dg[t]
+        j3 = x[t]
         r = v[t] - p * g[t] - c0 - c1 * x[t]
-        for k in range(4):
-            rhs[k] += jac[t, k] * r
-            for j in range(4):
-                jtj[k, j] += jac[t, k] * jac[t, j]
+        r0 += j0 * r
+        r1 += j1 * r
+        r2 += r
+        r3 += j3 * r
+        s00 += j0 * j0
+        s01 += j0 * j1
+        s02 += j0
+        s03 += j0 * j3
+        s11 += j1 * j1
+        s12 += j1
+        s13 += j1 * j3
+        s22 += 1.0
+        s23 += j3
+        s33 += j3 * j3
+    jtj[0, 0], jtj[0, 1], jtj[0, 2], jtj[0, 3] = s00, s01, s02, s03
+    jtj[1, 1], jtj[1, 2], jtj[1, 3] = s11, s12, s13
+    jtj[2, 2], jtj[2, 3], jtj[3, 3] = s22, s23, s33
+    rhs[0], rhs[1], rhs[2], rhs[3] = r0, r1, r2, r3
     for k in range(4):
         d[k] = np.sqrt(max(jtj[k, k], 1e-300))
     for k in range(4):
         b[k] = rhs[k] / d[k]
-        for j in range(4):
-            s[k, j] = jtj[k, j] / (d[k] * d[j]) + (ridge if k == j else 0.0)
+        s[k, k] = jtj[k, k] / (d[k] * d[k]) + ridge
+        for j in range(k + 1, 4):
+            s[k, j] = jtj[k, j] / (d[k] * d[j])
+            s[j, k] = s[k, j]
 
 
 @njit(cache=True, nogil=True)
@@ -62,15 +76,14 @@ def line_normal_rows(v, g, dg, p, c0, c1, x, ridge):
     s (m, 4, 4), the scaled JᵀJ + ridge·I; b (m, 4) = Jᵀr / d; d (m, 4) the column norms
     (the step is solve(s, b) / d).
     """
-    m, n_l = v.shape
+    m = v.shape[0]
     s = np.empty((m, 4, 4))
     b = np.empty((m, 4))
     d = np.empty((m, 4))
-    jac = np.empty((n_l, 4))
     jtj = np.empty((4, 4))
     rhs = np.empty(4)
     for i in range(m):
-        normal_row(v[i], g[i], dg[i], p[i], c0[i], c1[i], x, ridge, s[i], b[i], d[i], jac, jtj, rhs)
+        normal_row(v[i], g[i], dg[i], p[i], c0[i], c1[i], x, ridge, s[i], b[i], d[i], jtj, rhs)
     return s, b, d
 
 
@@ -98,7 +111,6 @@ def load_and_line_rows(v, coef, nodes, inv_h, p0, a0, b00, b10, x, ridge, a_lo, 
     p_out, a_out, c0_out, c1_out = p0.copy(), a0.copy(), b00.copy(), b10.copy()
     g = np.empty(n_l)
     dg = np.empty(n_l)
-    jac = np.empty((n_l, 4))
     jtj = np.empty((4, 4))
     rhs = np.empty(4)
     s = np.empty((4, 4))
@@ -111,7 +123,7 @@ def load_and_line_rows(v, coef, nodes, inv_h, p0, a0, b00, b10, x, ridge, a_lo, 
         p, a, c0, c1 = p_out[i], a_out[i], c0_out[i], c1_out[i]
         for _ in range(n_iter):
             green_and_slope_at(coef, nodes, inv_h, a, g, dg)
-            normal_row(v[i], g, dg, p, c0, c1, x, ridge, s, bb, d, jac, jtj, rhs)
+            normal_row(v[i], g, dg, p, c0, c1, x, ridge, s, bb, d, jtj, rhs)
             solve_small(s, bb, step, work, piv)
             for k in range(4):
                 step[k] = step[k] / d[k]
