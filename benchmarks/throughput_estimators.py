@@ -7,7 +7,9 @@ OMP/BLAS threads to 1 for one core (done below before numpy is imported).
 
 The two-contact check (issue 16) is part of ``estimate_run``; its own time is printed too, on
 the same run (one wire) and on one with overlaps on a quarter of its length (where the two-load
-fit runs: it runs only where the one-load misfit lets two loads win).
+fit runs: it runs only where the one-load misfit lets two loads win). The two-load fit alone
+(:func:`~ocs_workbench.estimate.twoload.fit_two_loads`, grid of position pairs and Gauss–Newton
+on four unknowns) is priced per row on 20 000 rows of two loads with noise.
 """
 
 from __future__ import annotations
@@ -50,6 +52,23 @@ def _timed_two_contacts(times: list[float]):
     return inner, timed
 
 
+def two_load_price(cfg, model, rows: int = 20_000) -> float:
+    """Seconds per row of ``fit_two_loads`` (spring bases known) on ``rows`` rows of two loads."""
+    from ocs_workbench.estimate.pointload import GreenTable
+    from ocs_workbench.estimate.twoload import fit_two_loads
+
+    table = GreenTable(model, cfg.sensors.laser_x_m)
+    half = cfg.slider.length_m / 2
+    rng = np.random.default_rng(2)
+    a1, a2 = rng.uniform(-0.45, -0.05, rows), rng.uniform(0.1, 0.45, rows)
+    v = rng.uniform(40, 120, (rows, 1)) * table(a1) + rng.uniform(20, 80, (rows, 1)) * table(a2)
+    v += rng.normal(0, 5e-6, v.shape)
+    fit_two_loads(v[:100], table, a_range_m=(-half, half))  # warm-up
+    t0 = time.perf_counter()
+    fit_two_loads(v, table, a_range_m=(-half, half))
+    return (time.perf_counter() - t0) / rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=500_000)
@@ -88,6 +107,8 @@ def main() -> None:
               f"{statistics.median(two[:-1]):>15.3f}")  # fmt: skip
         print(f"{'  overlaps':<10}{with_ov:>10.2f}{sim.n_samples / with_ov:>14,.0f}{'':>20}{two[-1]:>15.3f}"
               f"   ({len(overlaps)} zones of 150 m)")  # fmt: skip
+    price = two_load_price(cfg, build_model(cfg))
+    print(f"two-load fit alone: {price * 1e6:.1f} µs per row ({1 / price:,.0f} rows/s)")
 
 
 if __name__ == "__main__":
