@@ -117,3 +117,33 @@ def test_line_minus_and_free_line_at_equal_numpy():
         f = np.where(rng.random(n) < unsolved, np.nan, force)
         fit = PointLoadFit(f, f, rng.normal(0, 1e-3, n), f, np.zeros(n, dtype=int))
         np.testing.assert_array_equal(free_line_at(fit, slope, rows), free_line(fit, slope)[rows])
+
+
+def test_two_load_grid_pick_equals_numpy(default_config):
+    """The two-load grid search: the compiled pick, numpy's on the rows it leaves unsure, equals
+    numpy's pick on every row (two loads, one load, no load (all ties), pulled-down readings,
+    noise, with and without the heave offset); and few rows are left unsure."""
+    from ocs_workbench.estimate import twoload
+    from ocs_workbench.kernels.twoload import two_load_grid_rows
+
+    table = GreenTable(build_model(default_config), default_config.sensors.laser_x_m)
+    rng = np.random.default_rng(13)
+    m = 3000
+    a1, a2 = rng.uniform(-0.6, 0.0, m), rng.uniform(0.0, 0.6, m)
+    p1, p2 = rng.uniform(0, 120, (m, 1)), np.where(rng.random((m, 1)) < 0.3, 0.0, rng.uniform(0, 80, (m, 1)))
+    v = p1 * table(a1) + p2 * table(a2) + rng.normal(0, 5e-6, (m, 5)) + rng.normal(0, 1e-3, (m, 1))
+    v[:30] = 0.0  # every pair fits: ties
+    v[30:60] *= -1.0  # no pair with both forces >= 0
+    grid, gi, gj = twoload._grid_pairs((-0.6, 0.6), 21)
+    g = table(grid)
+    for with_offset in (False, True):
+        ref_k, ref_found = twoload._grid_pick(v, g, gi, gj, with_offset)
+        k, found, unsure = two_load_grid_rows(v, np.ascontiguousarray(g), gi.astype(np.int64), gj.astype(np.int64),
+                                              with_offset, 1e-12)  # fmt: skip
+        np.testing.assert_array_equal(k[~unsure], ref_k[~unsure])
+        np.testing.assert_array_equal(found[~unsure], ref_found[~unsure])
+        sub_k, sub_found = twoload._grid_pick(v[unsure], g, gi, gj, with_offset)  # numpy on those rows alone
+        np.testing.assert_array_equal(sub_k, ref_k[unsure])
+        np.testing.assert_array_equal(sub_found, ref_found[unsure])
+        assert unsure[:30].all()  # exact ties are left to numpy
+        assert unsure[60:].mean() < 0.15, unsure[60:].mean()  # (one-load rows: a force near 0)

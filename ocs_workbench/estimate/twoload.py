@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels.twoload import two_load_grid_rows
 from .pointload import GreenTable
 
 __all__ = [
@@ -86,20 +87,32 @@ def fit_two_loads(
     v = v_m[rows]
     grid, gi, gj = _grid_pairs(a_range_m, n_grid)
     g = table(grid)  # (n_grid, L)
+    pairs = gi.astype(np.int64), gj.astype(np.int64)
+    k_best, found, unsure = two_load_grid_rows(
+        np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(g), *pairs, bool(with_offset), 1e-12
+    )
+    if unsure.any():  # near-ties and forces at 0: picked exactly as numpy picks them
+        k_best[unsure], found[unsure] = _grid_pick(v[unsure], g, gi, gj, with_offset)
+    a1, a2 = grid[gi[k_best]], grid[gj[k_best]]
+    a1, a2 = _gauss_newton(v, table, a1, a2, a_range_m, with_offset, n_iter, grid[1] - grid[0])
+    p1, p2, rss = forces_at(v, table(a1), table(a2), with_offset)
+    bad = ~found | ~(p1 >= 0) | ~(p2 >= 0)
+    for arr, val in zip(out, (p1, a1, p2, a2, rss), strict=True):
+        arr[rows] = np.where(bad, np.nan, val)
+    return TwoLoadFit(*out)
+
+
+def _grid_pick(v, g, gi, gj, with_offset):
+    """The numpy pick of the grid search (the compiled one's reference; used on its unsure rows):
+    the first pair of least residual with both forces ≥ 0, and whether one is."""
     best = np.full(len(v), np.inf)
-    k_best = np.zeros(len(v), dtype=int)
+    k_best = np.zeros(len(v), dtype=np.int64)
     for k in range(len(gi)):
         p1, p2, rss = forces_at(v, np.broadcast_to(g[gi[k]], v.shape), np.broadcast_to(g[gj[k]], v.shape), with_offset)
         rss = np.where((p1 >= 0) & (p2 >= 0), rss, np.inf)
         better = rss < best
         best[better], k_best[better] = rss[better], k
-    a1, a2 = grid[gi[k_best]], grid[gj[k_best]]
-    a1, a2 = _gauss_newton(v, table, a1, a2, a_range_m, with_offset, n_iter, grid[1] - grid[0])
-    p1, p2, rss = forces_at(v, table(a1), table(a2), with_offset)
-    bad = ~np.isfinite(best) | ~(p1 >= 0) | ~(p2 >= 0)
-    for arr, val in zip(out, (p1, a1, p2, a2, rss), strict=True):
-        arr[rows] = np.where(bad, np.nan, val)
-    return TwoLoadFit(*out)
+    return k_best, np.isfinite(best)
 
 
 def _gauss_newton(v, table, a1, a2, a_range, with_offset, n_iter, h):
