@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels.linsolve import solve_rows
 from ..kernels.twoload import two_load_grid_rows
 from .pointload import GreenTable
 
@@ -128,7 +129,7 @@ def _gauss_newton(v, table, a1, a2, a_range, with_offset, n_iter, h):
         scale = np.sqrt(np.einsum("mil,mil->mi", jac, jac)) + 1e-300  # columns normalised: the pair is ill-conditioned
         jac = jac / scale[..., None]
         jtj = np.einsum("mil,mjl->mij", jac, jac) + 1e-12 * np.eye(4)[None]
-        step = np.linalg.solve(jtj, np.einsum("mil,ml->mi", jac, r)[..., None])[..., 0] / scale
+        step = solve_rows(np.ascontiguousarray(jtj), np.einsum("mil,ml->mi", jac, r)) / scale  # LAPACK's arithmetic
         step = np.nan_to_num(step)
         a1 = np.clip(a1 + np.clip(step[:, 2], -h, h), a_range[0], a_range[1])
         a2 = np.clip(a2 + np.clip(step[:, 3], -h, h), a_range[0], a_range[1])
