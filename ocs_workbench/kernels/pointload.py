@@ -38,6 +38,37 @@ def _centre(x):
         x[j] -= mean
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _gn_sums(vr, g, dg, p):
+    """gᵀg, gᵀdg, dgᵀdg, gᵀr, dgᵀr with r = vr − p·g, over the lasers in order."""
+    gg = gd = dd = gr = dr = 0.0
+    for j in range(vr.shape[0]):
+        r = vr[j] - p * g[j]
+        gg += g[j] * g[j]
+        gd += g[j] * dg[j]
+        dd += dg[j] * dg[j]
+        gr += g[j] * r
+        dr += dg[j] * r
+    return gg, gd, dd, gr, dr
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gn_update(gg, gd, dd, gr, dr, a, p, h, a_lo, a_hi):
+    """One step from the sums: normal equations of J = [g, P·dg],
+    [[gg, P gd], [P gd, P² dd]] [dP, da] = [gr, P dr]; P ≥ 0, |da| ≤ h, a in [a_lo, a_hi].
+    Returns (a, p, the step in a)."""
+    det = gg * dd - gd * gd
+    if not det > 1e-30 * gg * dd:
+        det = np.inf
+    dp = (dd * gr - gd * dr) / det
+    da = (gg * dr - gd * gr) / (det * p) if p > 0 else 0.0
+    if np.isnan(da):
+        da = 0.0
+    p = max(p + dp, 0.0) if not np.isnan(p + dp) else p + dp
+    a_new = min(max(a + min(max(da, -h), h), a_lo), a_hi)
+    return a_new, p, a_new - a
+
+
 @njit(cache=True, nogil=True)
 def gauss_newton_rows(v, coef, nodes, inv_h, a0, p0, with_offset, h, a_lo, a_hi, n_iter):
     """Gauss–Newton on (P, a[, β]) from a start, per row; steps in a limited to ±h.
@@ -68,48 +99,39 @@ def gauss_newton_rows(v, coef, nodes, inv_h, a0, p0, with_offset, h, a_lo, a_hi,
     p_out = np.empty(m)
     step_out = np.zeros(m)
     g_out = np.zeros((m, n_l))
-    g = np.empty(n_l)
-    dg = np.empty(n_l)
-    vr = np.empty(n_l)
-    for i in range(m):
+    g, dg, vr = np.empty(n_l), np.empty(n_l), np.empty(n_l)
+    g2, dg2, vr2 = np.empty(n_l), np.empty(n_l), np.empty(n_l)
+    for i in range(0, m, 2):  # two rows at a time: their (dependent) steps overlap in the CPU
+        two = i + 1 < m
+        k = i + 1 if two else i  # (an odd last row is solved twice, the second time discarded)
         for j in range(n_l):
             vr[j] = v[i, j]
+            vr2[j] = v[k, j]
         if with_offset:
             _centre(vr)
-        a = a0[i]
-        p = p0[i]
-        step = 0.0
+            _centre(vr2)
+        a, p, step = a0[i], p0[i], 0.0
+        b, q, step2 = a0[k], p0[k], 0.0
         for _ in range(n_iter):
             _green_and_slope(coef, nodes, inv_h, a, g, dg)
+            _green_and_slope(coef, nodes, inv_h, b, g2, dg2)
             if with_offset:
                 _centre(g)
                 _centre(dg)
-            gg = gd = dd = gr = dr = 0.0
-            for j in range(n_l):
-                r = vr[j] - p * g[j]
-                gg += g[j] * g[j]
-                gd += g[j] * dg[j]
-                dd += dg[j] * dg[j]
-                gr += g[j] * r
-                dr += dg[j] * r
-            # normal equations of J = [g, P·dg]: [[gg, P gd], [P gd, P² dd]] [dP, da] = [gr, P dr]
-            det = gg * dd - gd * gd
-            if not det > 1e-30 * gg * dd:
-                det = np.inf
-            dp = (dd * gr - gd * dr) / det
-            da = (gg * dr - gd * gr) / (det * p) if p > 0 else 0.0
-            if np.isnan(da):
-                da = 0.0
-            p = max(p + dp, 0.0) if not np.isnan(p + dp) else p + dp
-            a_new = min(max(a + min(max(da, -h), h), a_lo), a_hi)
-            step = a_new - a
-            a = a_new
-        a_out[i] = a
-        p_out[i] = p
-        step_out[i] = abs(step)
+                _centre(g2)
+                _centre(dg2)
+            s1 = _gn_sums(vr, g, dg, p)
+            s2 = _gn_sums(vr2, g2, dg2, q)
+            a, p, step = _gn_update(s1[0], s1[1], s1[2], s1[3], s1[4], a, p, h, a_lo, a_hi)
+            b, q, step2 = _gn_update(s2[0], s2[1], s2[2], s2[3], s2[4], b, q, h, a_lo, a_hi)
+        a_out[i], p_out[i], step_out[i] = a, p, abs(step)
+        if two:
+            a_out[k], p_out[k], step_out[k] = b, q, abs(step2)
         if n_iter > 0:
             for j in range(n_l):
                 g_out[i, j] = g[j] + step * dg[j]
+                if two:
+                    g_out[k, j] = g2[j] + step2 * dg2[j]
     return a_out, p_out, step_out, g_out
 
 
