@@ -57,8 +57,10 @@ def test_load_and_line_equals_numpy(default_config):
 
 def test_small_solve_equals_lapack():
     """Scaled normal systems (near-singular ones too, the ridge keeping them regular) and general
-    ones: the compiled solve equals ``np.linalg.solve`` on this machine's OpenBLAS bit for bit,
-    and to rounding anywhere (1e-8 relative bounds the near-singular ones)."""
+    ones: the compiled solve equals ``np.linalg.solve`` to rounding anywhere (1e-8 relative bounds
+    the near-singular ones). It follows OpenBLAS ``gesv``'s order and is bit-equal on the machine
+    it was written on (Haswell kernels; ``benchmarks/results_equal.py``), but another OpenBLAS
+    kernel set may order its sums differently, so bit-equality is not asserted here."""
     rng = np.random.default_rng(3)
     m = 5000
     j = rng.normal(size=(m, 5, 4)) * np.array([1.0, 1e-3, 1.0, 0.2])
@@ -72,7 +74,6 @@ def test_small_solve_equals_lapack():
         ref = np.linalg.solve(mat, rhs[..., None])[..., 0]
         got = solve_rows(np.ascontiguousarray(mat), np.ascontiguousarray(rhs))
         np.testing.assert_allclose(got, ref, rtol=1e-12 * 1e4, atol=0)
-        assert np.mean(got == ref) > 0.999, np.mean(got == ref)
 
 
 def test_abs_max_second_difference_equals_numpy():
