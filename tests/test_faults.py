@@ -318,7 +318,7 @@ class Finder:  # SIGTERM to ourselves at the first pandas import after the CLI's
 
 sys.meta_path.insert(0, Finder())
 if mode == "late":  # as if pandas were first imported after the handler (inside pyarrow's code)
-    cli.load_lazy_imports = lambda: None
+    cli.load_lazy_imports = lambda **_: None
 sys.argv = ["ocsw", "analyze", run, "-o", out, "--no-recording"]
 try:
     cli.main()
@@ -332,7 +332,8 @@ def test_sigterm_inside_pyarrows_lazy_import_is_not_lost(tmp_path, clean_run, mo
     """pyarrow imports pandas on its first conversion to numpy, from compiled code that drops the
     exception of a signal handler: a SIGTERM there let the analysis run on to exit 0. The handler
     now also records the signal and every block re-raises it (``late``: exit 143, no output);
-    and the CLI does that import before it sets the handler (``cli``: nothing left to lose)."""
+    and ``ocsw analyze`` runs without pandas, so there is no such import at all (``cli``: nothing
+    left to lose)."""
     run, _ = clean_run
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-c", _SIGTERM_AT_A_LAZY_IMPORT, mode, str(run), str(out)],
@@ -343,7 +344,7 @@ def test_sigterm_inside_pyarrows_lazy_import_is_not_lost(tmp_path, clean_run, mo
         assert "interrupted" in proc.stderr and "Traceback" not in proc.stderr
         assert not out.exists() or not list(out.iterdir())
     else:
-        assert "handler set at the first pandas import: [False]" in proc.stderr, proc.stderr[-2000:]
+        assert "handler set at the first pandas import: []" in proc.stderr, proc.stderr[-2000:]
         assert proc.returncode == 0
 
 

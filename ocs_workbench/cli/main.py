@@ -74,9 +74,18 @@ def _terminate(signum: int, _frame: object) -> None:
 READS_FILES = frozenset({"analyze", "batch", "calibrate", "compare", "demo", "report", "simulate", "validate"})
 
 
+#: Commands whose process never needs pandas (pyarrow would import it, 0.2-0.3 s): it is marked absent.
+WITHOUT_PANDAS = frozenset({"analyze"})
+
+
+def _command() -> str | None:
+    """The command word of ``sys.argv`` (the first argument that is not a root option)."""
+    return next((a for a in sys.argv[1:] if not a.startswith("-")), None)
+
+
 def main() -> None:
     """Console-script entry point."""
     if READS_FILES.intersection(sys.argv[1:]):
-        load_lazy_imports()
+        load_lazy_imports(without_pandas=_command() in WITHOUT_PANDAS)
     signal.signal(signal.SIGTERM, _terminate)
     app()
