@@ -18,7 +18,8 @@ every zero-phase filter to forget the block's edges), then cut back to its own r
 results are the same as for the whole run at once. Cleaning the lasers (spikes, dropouts) is the
 estimator's first step (:mod:`ocs_workbench.estimate.preprocess`). Detection keeps only raw runs
 per block and statistics only sums and extremes per section, so memory does not grow with the
-run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block.
+run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block (with more than one
+thread, on a thread of their own, one block behind detection: :class:`~.stages.SinkFeed`).
 
 Modules: :mod:`.types` (the frozen values between stages), :mod:`.stages`, :mod:`.ahead`
 (estimation on threads), :mod:`.accumulate` (what is summed over blocks), :mod:`.summary`.
@@ -120,7 +121,7 @@ def analyze(
         with (
             EstimationAhead(cfg, setup.model, fs, threads) as ahead,
             _read_ahead(wins, ahead.threads) as read,
-            SinkFeed(sinks, context) as feed,
+            SinkFeed(sinks, context, threaded=ahead.threads > 1) as feed,
         ):
             for est in ahead.estimates(iter(read)):
                 est = segment_breaks(est, cfg)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -241,26 +242,56 @@ def detect_block(block: Block, est: EstimatedWindow, cfg: Config, n_rows: int) -
 
 class SinkFeed:
     """The sinks of one analysis, as a context: every block goes to each sink; when the analysis
-    fails or is interrupted, every sink is aborted (before anything else is cleaned up)."""
+    fails or is interrupted, every sink is aborted (before anything else is cleaned up).
 
-    def __init__(self, sinks: Sequence[BlockSink], context: AnalysisContext) -> None:
+    With ``threaded``, the sinks are called on a thread of their own (one: the sinks see the
+    blocks in order, and the recording is written from one thread), one block behind the caller,
+    so writing block k overlaps with detecting block k + 1 (pyarrow's writer and rerun's encoder
+    release the GIL). A sink's error is raised in the caller at the next block or at :meth:`close`.
+    """
+
+    def __init__(self, sinks: Sequence[BlockSink], context: AnalysisContext, threaded: bool = False) -> None:
         self.sinks = tuple(sinks)
         self.context = context
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ocsw-sinks") if threaded else None
+        self._pending: Future[None] | None = None
 
-    def add_block(self, block: Block) -> None:
-        raise_if_terminated()  # a SIGTERM whose exception was lost ends the analysis here
+    def _call(self, fn: Any, *args: Any) -> None:
+        """``fn(*args)`` now, or on the sinks' thread once the previous call there is done."""
+        if self._pool is None:
+            fn(*args)
+            return
+        self._wait()
+        self._pending = self._pool.submit(fn, *args)
+
+    def _wait(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def _add(self, block: Block) -> None:
         for sink in self.sinks:
             _deliver(sink.add_block, sink, block, self.context)
 
-    def close(self, result: AnalysisResult) -> None:
-        raise_if_terminated()
+    def _close(self, result: AnalysisResult) -> None:
         for sink in self.sinks:
             _deliver(sink.close, sink, result)
+
+    def add_block(self, block: Block) -> None:
+        raise_if_terminated()  # a SIGTERM whose exception was lost ends the analysis here
+        self._call(self._add, block)
+
+    def close(self, result: AnalysisResult) -> None:
+        raise_if_terminated()
+        self._call(self._close, result)
+        self._wait()
 
     def __enter__(self) -> SinkFeed:
         return self
 
     def __exit__(self, exc_type: object, *_: object) -> None:
+        if self._pool is not None:  # the sinks' thread idle before anything is aborted
+            self._pool.shutdown(wait=True, cancel_futures=True)
         if exc_type is not None:  # a second Ctrl-C while the pool drains must not leave files
             for sink in self.sinks:
                 sink.abort()
