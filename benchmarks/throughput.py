@@ -7,7 +7,8 @@ Makes (once, cached in ``benchmarks/.cache``) an hour-long 5 kHz run (18 M rows,
 - the I/O floor of the job (issue 19): the same read, and a results-sized Parquet written
   (one row per input row, as many float64 columns as the results file, filled from the run's
   columns, row group by row group);
-- ``ocsw analyze`` without the recording;
+- ``ocsw analyze`` without the recording (in the child as in the ``ocsw analyze`` process:
+  pandas refused, so pyarrow does not import it);
 - ``ocsw analyze`` with it;
 - with ``--before DIR`` (a tree of an older commit, e.g. from ``git archive``): its two analyses
   too, alternating with this tree's in the same run.
@@ -55,6 +56,11 @@ if mode in ("read", "floor"):
     if writer is not None:
         writer.close()
 else:
+    class NoPandas:  # as in the ocsw analyze process (ocs_workbench/io/__init__.py), for every tree
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] == "pandas":
+                raise ModuleNotFoundError(name)
+    sys.meta_path.insert(0, NoPandas())
     from ocs_workbench.config import load_config
     from ocs_workbench.services import analyze_to_outputs
     cfg = load_config("configs/default.toml")
