@@ -1,5 +1,5 @@
 """The simulator's streaming Parquet sink (for :mod:`ocs_workbench.simulate`): the run and truth
-files (row group by row group, each file on a background thread of its own) plus the masts CSV and the events JSON,
+files (row group by row group, in a background thread) plus the masts CSV and the events JSON,
 each written atomically."""
 
 from __future__ import annotations
@@ -77,9 +77,7 @@ class ParquetSink:
         self._rg = max(1, int(row_group_rows))
         self._writers: dict[str, pq.ParquetWriter] = {}
         self._pending: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []
-        self._pool = ThreadPoolExecutor(
-            max_workers=2, thread_name_prefix="ocsw-sim-writer"
-        )  # run and truth side by side
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ocsw-sim-writer")
         self._futures: dict[str, Future[None]] = {}
         self._n_pending = 0
         try:

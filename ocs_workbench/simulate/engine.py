@@ -159,11 +159,4 @@ def _finish(setup: SimSetup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dic
 
 
 def stream_blocks(setup: SimSetup) -> Iterator[tuple[dict, dict, dict]]:
-    """(run columns, truth columns, noiseless heights) block by block. The strip dynamics run on a
-    thread of their own, up to two blocks ahead of the lasers' filtering, noise and dirt (numpy,
-    scipy and the kernels release the GIL); each random generator is drawn by one stage only, in
-    order, so the output does not depend on the threads (same seed, same bytes)."""
-    from ..pipeline.ahead import ReadAhead
-
-    with ReadAhead(_blocks(setup), depth=2) as blocks:
-        yield from _finish(setup, _with_accel(iter(blocks), setup.fs_hz, setup.cfg.detection.accel_band_hz))
+    return _finish(setup, _with_accel(_blocks(setup), setup.fs_hz, setup.cfg.detection.accel_band_hz))
