@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import signal
 import sys
+from collections.abc import Iterable
 
 import typer
 
@@ -25,16 +26,6 @@ from . import (
 )
 from .common import STATE
 
-app = typer.Typer(
-    name="ocsw",
-    help="Overhead-contact-system inspection: contact force, stagger, wire height and hard spots "
-    "from pantograph-strip laser displacements.",
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    add_completion=False,
-    rich_markup_mode=None,
-)
-
 
 def _version(value: bool) -> None:
     if value:
@@ -42,7 +33,6 @@ def _version(value: bool) -> None:
         raise typer.Exit(0)
 
 
-@app.callback()
 def _root(
     debug: bool = typer.Option(False, "--debug", help="Print tracebacks on errors."),
     quiet: bool = typer.Option(False, "-q", "--quiet", help="Only errors on stderr."),
@@ -53,16 +43,39 @@ def _root(
     STATE["verbosity"] = -1 if quiet else verbose
 
 
-app.command("analyze")(analyze_cmd.analyze)
-app.command("batch")(batch_cmd.batch)
-app.command("calibrate")(calibrate_cmd.calibrate)
-app.command("compare")(compare_cmd.compare)
-app.command("demo")(demo_cmd.demo)
-app.command("model")(model_cmd.model)
-app.command("report")(report_cmd.report)
-app.command("simulate")(simulate_cmd.simulate)
-app.command("validate")(validate_cmd.validate)
-app.command("view")(view_cmd.view)
+#: The commands, in the order of the help.
+COMMANDS = {
+    "analyze": analyze_cmd.analyze,
+    "batch": batch_cmd.batch,
+    "calibrate": calibrate_cmd.calibrate,
+    "compare": compare_cmd.compare,
+    "demo": demo_cmd.demo,
+    "model": model_cmd.model,
+    "report": report_cmd.report,
+    "simulate": simulate_cmd.simulate,
+    "validate": validate_cmd.validate,
+    "view": view_cmd.view,
+}
+
+
+def make_app(names: Iterable[str] = COMMANDS) -> typer.Typer:
+    """The ``ocsw`` app with the commands ``names`` (all by default) and the root options."""
+    out = typer.Typer(
+        name="ocsw",
+        help="Overhead-contact-system inspection: contact force, stagger, wire height and hard spots "
+        "from pantograph-strip laser displacements.",
+        no_args_is_help=True,
+        pretty_exceptions_enable=False,
+        add_completion=False,
+        rich_markup_mode=None,
+    )
+    out.callback()(_root)
+    for name in names:
+        out.command(name)(COMMANDS[name])
+    return out
+
+
+app = make_app()
 
 
 def _terminate(signum: int, _frame: object) -> None:
@@ -88,4 +101,8 @@ def main() -> None:
     if READS_FILES.intersection(sys.argv[1:]):
         load_lazy_imports(without_pandas=_command() in WITHOUT_PANDAS)
     signal.signal(signal.SIGTERM, _terminate)
-    app()
+    word = _command()
+    if word in COMMANDS and "--help" not in sys.argv[1 : sys.argv.index(word)]:
+        make_app([word])()  # typer builds every command's options at start: only the one run (0.07 s)
+    else:
+        app()

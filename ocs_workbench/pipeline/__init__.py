@@ -139,9 +139,10 @@ def analyze(
 
 
 def _read_ahead(wins: Iterator[Window], threads: int) -> AbstractContextManager[Iterable[Window]]:
-    """The windows read on a thread of their own (two ahead) when estimating on threads; in line
-    with one thread (the reference path: everything in order on the caller's thread)."""
-    return ReadAhead(wins, depth=2) if threads > 1 else nullcontext(wins)
+    """The windows read on a thread of their own (one ahead: reading is fast, and a window is
+    ~15 MB) when estimating on threads; in line with one thread (the reference path: everything
+    in order on the caller's thread)."""
+    return ReadAhead(wins, depth=1) if threads > 1 else nullcontext(wins)
 
 
 def _reader(run: str | Path | RunReader, cfg: Config) -> AbstractContextManager[RunReader]:
