@@ -49,3 +49,38 @@ def test_default_threads_are_the_cpus_this_process_may_use():
     import os
 
     assert default_threads() == len(os.sched_getaffinity(0))
+
+
+class _Capture:
+    """A block sink that keeps what it is given (and checks the thread it is called on)."""
+
+    def __init__(self) -> None:
+        self.peaks: set[float] = set()
+        self.threads: set[str] = set()
+        self.closed = False
+
+    def add_block(self, block, context) -> None:
+        assert block.alarm_peaks is not None
+        self.peaks |= {t for t, _ in block.alarm_peaks}
+        self.threads.add(threading.current_thread().name)
+
+    def close(self, result) -> None:
+        self.threads.add(threading.current_thread().name)
+        self.closed = True
+
+    def abort(self) -> None:
+        pass
+
+
+def test_sinks_get_the_blocks_alarm_peaks_on_one_thread_of_their_own(dirty_run, default_config):
+    """Streamed on two threads, every block reaches the sinks with the peaks of its raw alarm runs
+    (what the recording keeps full rate around), every final alarm's peak among them, and the
+    sinks are called on one thread that is not the caller's."""
+    from ocs_workbench.detect.kinds import ALARM_KINDS
+    from ocs_workbench.pipeline import analyze
+
+    sink = _Capture()
+    result = analyze(dirty_run["run"], default_config, block_rows=dirty_run["block_rows"], sinks=[sink], threads=2)
+    alarms = [ev for ev in result.events if ev.kind in ALARM_KINDS]
+    assert alarms and all(ev.time_peak_s in sink.peaks for ev in alarms)
+    assert sink.closed and len(sink.threads) == 1 and threading.current_thread().name not in sink.threads

@@ -27,12 +27,14 @@ Modules: :mod:`.types` (the frozen values between stages), :mod:`.stages`, :mod:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 
 from ..config import Config, load_config
+from ..detect.events import alarm_peaks
 from ..io.masts import Masts, read_masts
 from ..io.reader import RunReader, open_run
 from .accumulate import Coverage, EstimatorTally, RunTally
@@ -126,8 +128,9 @@ def analyze(
             for est in ahead.estimates(iter(read)):
                 est = segment_breaks(est, cfg)
                 block = cut_block(est, cfg)
-                tally.add(block, est, detect_block(block, est, cfg, n))
-                feed.add_block(block)
+                detected = detect_block(block, est, cfg, n)
+                tally.add(block, est, detected)
+                feed.add_block(dataclasses.replace(block, alarm_peaks=tuple(alarm_peaks(detected.raw))))
                 kept.add(block)
                 say("analysing", block.row_offset + block.run.n_samples, n)
             step = estimation_step(time.perf_counter() - t_start, ahead.seconds, ahead.threads, plan,

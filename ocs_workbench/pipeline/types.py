@@ -86,6 +86,9 @@ class Block:
     run: Run
     estimate: Estimate
     moving: np.ndarray
+    #: (time_s, exceedance ratio) of the peaks of the block's raw alarm runs, as the pipeline's
+    #: detection found them (:func:`~ocs_workbench.detect.events.alarm_peaks`); None before detection.
+    alarm_peaks: tuple[tuple[float, float], ...] | None = None
 
     def results_columns(self) -> dict[str, np.ndarray]:
         """The ``results.parquet`` columns for these rows (docs/data-format.md order first, then extras)."""

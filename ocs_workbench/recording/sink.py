@@ -43,7 +43,7 @@ class RecordingSink:
             self.writer = RecordingWriter.open(
                 self.path, context.config, header, masts=context.masts, options=self.options, model=context.model
             )
-        self.writer.add_block(RecordingBlock.from_parts(block.run, block.estimate))
+        self.writer.add_block(RecordingBlock.from_parts(block.run, block.estimate), getattr(block, "alarm_peaks", None))
 
     def close(self, result: Any) -> None:
         """Events, provenance, plan view; the file is renamed into place."""

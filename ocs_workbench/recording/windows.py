@@ -1,9 +1,11 @@
 """Full rate around alarms, for a streamed analysis (pure numpy).
 
 Alarms are final only when the run is complete, so while the blocks pass, the rows around every
-*candidate* peak (the peak of an alarm run the block's own detector,
-:func:`~ocs_workbench.detect.events.detect_alarms_block`, finds) are kept in a :class:`WindowBuffer`. When the
-ranked events arrive, the windows of the alarms are taken from it within a row budget.
+*candidate* peak (the peak of a raw alarm run of the block: in a streamed analysis those the
+pipeline's detection found, ``Block.alarm_peaks``, of which every final alarm's peak is one;
+else the block's own detector, :func:`~ocs_workbench.detect.events.detect_alarms_block`, run
+again) are kept in a :class:`WindowBuffer`. When the ranked events arrive, the windows of the
+alarms are taken from it within a row budget.
 """
 
 from __future__ import annotations

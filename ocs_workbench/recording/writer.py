@@ -257,8 +257,11 @@ class RecordingWriter:
         q.parts = [(t[cut:].copy(), c[cut:].copy(), v[cut:].copy())] if keep else []
         q.n = keep
 
-    def add_block(self, block: RecordingBlock) -> None:
-        """Send one block of consecutive rows (blocks in time order, no gaps or overlaps)."""
+    def add_block(self, block: RecordingBlock, peaks: Sequence[tuple[float, float]] | None = None) -> None:
+        """Send one block of consecutive rows (blocks in time order, no gaps or overlaps).
+        ``peaks``: (time_s, ratio) of the block's candidate alarm peaks, when the analysis found
+        them already (its raw alarm runs); else the block's own detector is run again
+        (:func:`~.windows.candidate_peaks`)."""
         if self._rec is None:
             raise RuntimeError("recording is closed")
         if block.n == 0:
@@ -266,7 +269,7 @@ class RecordingWriter:
         with col.strict():
             self.stats["rows"] += block.n
             self._send_strip(block)
-            peaks = candidate_peaks(block, self.cfg)
+            peaks = candidate_peaks(block, self.cfg) if peaks is None else list(peaks)
             self._series_rows.push(block, peaks)
             self._shape_rows.push(block, peaks)
             rows = {name: getattr(block, name) for name in SERIES_FIELDS}
