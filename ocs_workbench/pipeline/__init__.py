@@ -18,7 +18,8 @@ every zero-phase filter to forget the block's edges), then cut back to its own r
 results are the same as for the whole run at once. Cleaning the lasers (spikes, dropouts) is the
 estimator's first step (:mod:`ocs_workbench.estimate.preprocess`). Detection keeps only raw runs
 per block and statistics only sums and extremes per section, so memory does not grow with the
-run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block.
+run's length. Sinks (:mod:`ocs_workbench.sinks`) receive every block (with more than one
+thread, on a thread of their own, one block behind detection: :class:`~.stages.SinkFeed`).
 
 Modules: :mod:`.types` (the frozen values between stages), :mod:`.stages`, :mod:`.ahead`
 (estimation on threads), :mod:`.accumulate` (what is summed over blocks), :mod:`.summary`.
@@ -26,12 +27,14 @@ Modules: :mod:`.types` (the frozen values between stages), :mod:`.stages`, :mod:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 
 from ..config import Config, load_config
+from ..detect.events import alarm_peaks
 from ..io.masts import Masts, read_masts
 from ..io.reader import RunReader, open_run
 from .accumulate import Coverage, EstimatorTally, RunTally
@@ -120,13 +123,14 @@ def analyze(
         with (
             EstimationAhead(cfg, setup.model, fs, threads) as ahead,
             _read_ahead(wins, ahead.threads) as read,
-            SinkFeed(sinks, context) as feed,
+            SinkFeed(sinks, context, threaded=ahead.threads > 1) as feed,
         ):
             for est in ahead.estimates(iter(read)):
                 est = segment_breaks(est, cfg)
                 block = cut_block(est, cfg)
-                tally.add(block, est, detect_block(block, est, cfg, n))
-                feed.add_block(block)
+                detected = detect_block(block, est, cfg, n)
+                tally.add(block, est, detected)
+                feed.add_block(dataclasses.replace(block, alarm_peaks=tuple(alarm_peaks(detected.raw))))
                 kept.add(block)
                 say("analysing", block.row_offset + block.run.n_samples, n)
             step = estimation_step(time.perf_counter() - t_start, ahead.seconds, ahead.threads, plan,
@@ -138,9 +142,10 @@ def analyze(
 
 
 def _read_ahead(wins: Iterator[Window], threads: int) -> AbstractContextManager[Iterable[Window]]:
-    """The windows read on a thread of their own (two ahead) when estimating on threads; in line
-    with one thread (the reference path: everything in order on the caller's thread)."""
-    return ReadAhead(wins, depth=2) if threads > 1 else nullcontext(wins)
+    """The windows read on a thread of their own (one ahead: reading is fast, and a window is
+    ~15 MB) when estimating on threads; in line with one thread (the reference path: everything
+    in order on the caller's thread)."""
+    return ReadAhead(wins, depth=1) if threads > 1 else nullcontext(wins)
 
 
 def _reader(run: str | Path | RunReader, cfg: Config) -> AbstractContextManager[RunReader]:
