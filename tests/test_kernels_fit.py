@@ -45,22 +45,41 @@ def _dirty_rows(cfg, m, seed):
     return table, x, v, p_start, a_start
 
 
+def lapack_order_here() -> bool:
+    """Whether ``np.linalg.solve`` sums in the order :mod:`ocs_workbench.kernels.linsolve` follows
+    (OpenBLAS ``gesv`` with its Haswell kernels, as on the machine the kernels were written on):
+    then the compiled solves equal numpy's bit for bit. Other OpenBLAS kernel sets (e.g.
+    ``OPENBLAS_CORETYPE=Zen``) order their sums differently; the two then agree to rounding."""
+    rng = np.random.default_rng(0)
+    mat = rng.normal(size=(500, 4, 4)) + 4 * np.eye(4)
+    rhs = rng.normal(size=(500, 4))
+    return bool(np.array_equal(solve_rows(mat, rhs), np.linalg.solve(mat, rhs[..., None])[..., 0]))
+
+
 def test_load_and_line_equals_numpy(default_config):
+    """Bit for bit where numpy's LAPACK sums in the kernels' order; to 1e-5 relative elsewhere
+    (three Gauss–Newton steps amplify the solves' rounding: 6e-7 of the forces and 2e-9 m of the
+    positions measured with ``OPENBLAS_CORETYPE=Zen``)."""
     table, x, v, p, a = _dirty_rows(default_config, 3000, 7)
     zero = np.zeros(len(p))
     ref = reference_load_and_line(table, v, p, a, zero, zero.copy(), x, (-0.6, 0.6))
     got = load_and_line_rows(v, table.coefficients(np.arange(len(x))), table.nodes_m, table.inv_h_per_m,
                              p, a, zero, zero.copy(), x, 1e-9, -0.6, 0.6, 3)  # fmt: skip
-    for r, k in zip(ref, got, strict=True):
-        np.testing.assert_array_equal(k, r)
+    exact = lapack_order_here()
+    for r, k, atol in zip(ref, got, (1e-6, 1e-8, 1e-8, 1e-8), strict=True):  # N, m, m, m/m (10 nm)
+        if exact:
+            np.testing.assert_array_equal(k, r)
+        else:
+            np.testing.assert_allclose(k, r, rtol=1e-5, atol=atol)
 
 
 def test_small_solve_equals_lapack():
     """Scaled normal systems (near-singular ones too, the ridge keeping them regular) and general
-    ones: the compiled solve equals ``np.linalg.solve`` to rounding anywhere (1e-8 relative bounds
-    the near-singular ones). It follows OpenBLAS ``gesv``'s order and is bit-equal on the machine
-    it was written on (Haswell kernels; ``benchmarks/results_equal.py``), but another OpenBLAS
-    kernel set may order its sums differently, so bit-equality is not asserted here."""
+    ones: the compiled solve's backward error is at rounding level, and it equals
+    ``np.linalg.solve`` to 1e-10 relative on the well-conditioned general systems and bit for bit
+    (99.9 % of rows) where numpy's LAPACK sums in the kernels' order (:func:`lapack_order_here`).
+    The near-singular ones differ by up to 1.3e-5 relative between OpenBLAS kernel sets: that is
+    their conditioning, not an error of either solve."""
     rng = np.random.default_rng(3)
     m = 5000
     j = rng.normal(size=(m, 5, 4)) * np.array([1.0, 1e-3, 1.0, 0.2])
@@ -73,7 +92,13 @@ def test_small_solve_equals_lapack():
     for mat, rhs in ((s, b), (general, b[:, :3])):
         ref = np.linalg.solve(mat, rhs[..., None])[..., 0]
         got = solve_rows(np.ascontiguousarray(mat), np.ascontiguousarray(rhs))
-        np.testing.assert_allclose(got, ref, rtol=1e-12 * 1e4, atol=0)
+        backward = np.abs(np.einsum("mkj,mj->mk", mat, got) - rhs).max(axis=1)
+        scale = np.einsum("mkj,mj->mk", np.abs(mat), np.abs(got)).max(axis=1) + np.abs(rhs).max(axis=1)
+        assert np.max(backward / scale) < 1e-13
+        if mat.shape[-1] == 3:
+            np.testing.assert_allclose(got, ref, rtol=1e-10, atol=0)
+        if lapack_order_here():
+            assert np.mean(got == ref) > 0.999, np.mean(got == ref)
 
 
 def test_abs_max_second_difference_equals_numpy():

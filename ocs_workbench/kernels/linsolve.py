@@ -8,9 +8,11 @@ column below scaled by the pivot's reciprocal — then ``getrs`` as two triangul
 ``axpy`` (fused multiply–adds; the upper one divides by the diagonal). The same order and the same
 fused operations here (:func:`fma` is LLVM's, correctly rounded on any CPU). Measured equal on
 every row of 20 000 random scaled normal systems and on the estimator's runs (this machine's
-OpenBLAS Haswell kernels; another build of OpenBLAS may order its sums differently: then the
-results agree to rounding, ~1e-11 relative, not bit for bit). tests/test_kernels_fit.py compares
-with ``np.linalg.solve``.
+OpenBLAS Haswell kernels). Other OpenBLAS kernel sets order their sums differently
+(``OPENBLAS_CORETYPE=Zen``, ``SandyBridge``, ``Prescott`` measured): then the two agree to
+rounding, not bit for bit — on the estimator's near-singular scaled systems up to 1.3e-5
+relative, their conditioning. tests/test_kernels_fit.py compares with ``np.linalg.solve``:
+bit for bit where the order is the same, to the backward error elsewhere.
 """
 
 from __future__ import annotations
