@@ -173,3 +173,31 @@ def test_two_load_grid_pick_equals_numpy(default_config):
         np.testing.assert_array_equal(sub_found, ref_found[unsure])
         assert unsure[:30].all()  # exact ties are left to numpy
         assert unsure[60:].mean() < 0.15, unsure[60:].mean()  # (one-load rows: a force near 0)
+
+
+def test_cache_directory_follows_every_kernel_source(tmp_path):
+    """numba checks a cached kernel against its own file only: an edit of a kernel that others
+    call (``linsolve`` in ``roll``) must start a fresh cache directory, and the stale one goes."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pkg = tmp_path / "pkg"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "ocs_workbench", pkg / "ocs_workbench",
+                    ignore=shutil.ignore_patterns("__pycache__"))  # fmt: skip
+    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(pkg)
+    code = "import os, ocs_workbench.kernels; print(os.environ['NUMBA_CACHE_DIR'])"
+
+    def cache() -> Path:
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        return Path(out.stdout.strip())
+
+    first = cache()
+    assert first.is_dir() and first.parent == pkg / "ocs_workbench" / "kernels" / "__pycache__" / "numba"
+    assert cache() == first  # the same sources: the same cache
+    with open(pkg / "ocs_workbench" / "kernels" / "linsolve.py", "a", encoding="utf-8") as f:
+        f.write("\n# an edit of a called kernel\n")
+    second = cache()
+    assert second != first and second.is_dir() and not first.exists()
