@@ -187,7 +187,7 @@ def test_cache_directory_follows_every_kernel_source(tmp_path):
     shutil.copytree(Path(__file__).resolve().parents[1] / "ocs_workbench", pkg / "ocs_workbench",
                     ignore=shutil.ignore_patterns("__pycache__"))  # fmt: skip
     env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_CACHE_DIR"}
-    init = pkg / "ocs_workbench" / "kernels" / "__init__.py"  # loaded by path: the editable install maps the name
+    init = pkg / "ocs_workbench" / "kernels" / "__init__.py"  # by path: not the checkout's (the cwd)
     code = (
         f"import importlib.util, os; s = importlib.util.spec_from_file_location('k', {str(init)!r}); "
         "s.loader.exec_module(importlib.util.module_from_spec(s)); print(os.environ['NUMBA_CACHE_DIR'])"
