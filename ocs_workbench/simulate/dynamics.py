@@ -7,7 +7,8 @@ The strip's deflection relative to the frame's rigid motion, in modal coordinate
 with ``g^h = Φᵀ M e_heave`` and ``g^p = Φᵀ M e_pitch`` (the frame's rigid acceleration, up-positive
 heave ``b̈`` at the strip centre and roll ``θ̈``, enters as the d'Alembert load ``−M ü_b`` with the
 model's down-positive ``ü_b = −(b̈ e_h + θ̈ e_p)``). ``cfg.model.n_modes`` modes are integrated
-exactly (first-order-hold discretisation, ``scipy.signal.lfilter`` with carried state); the
+exactly (first-order-hold discretisation, ``lfilter``'s recursion with carried state, compiled:
+:mod:`ocs_workbench.kernels.strip`); the
 truncated modes enter quasi-statically through the residual flexibility
 ``R = K⁻¹ − Φ_n Ω_n⁻² Φ_nᵀ``, so a static load gives exactly ``model.flexibility``.
 
@@ -22,6 +23,7 @@ import numpy as np
 import scipy.signal
 
 from ..config import Config
+from ..kernels.strip import oscillator_bank, pack_coefficients, strip_step
 from ..model.fe import StripModel, build_strip_model
 
 
@@ -42,21 +44,23 @@ class SecondOrder:
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         zeta = np.broadcast_to(np.asarray(zeta, dtype=float), omega.shape)
         self._tf = [_second_order_tf(w, z, dt, output) for w, z in zip(omega, zeta, strict=True)]
-        self._zi: list[np.ndarray] | None = None
+        #: (n_osc, 5) ``(b0, b1, b2, a1, a2)`` normalised by ``a0`` (as ``lfilter`` does)
+        self.coefficients = np.array([[*(b / a[0]), *(a[1:] / a[0])] for b, a in self._tf])
+        #: (n_osc, 2) direct-form-II-transposed states, ``None`` before :meth:`start`
+        self.state: np.ndarray | None = None
 
     def start(self, u0: np.ndarray) -> None:
         """Steady state under the constant input ``u0`` (shape (n_osc,)): nothing rings at t = 0."""
         u0 = np.atleast_1d(np.asarray(u0, dtype=float))
-        self._zi = [scipy.signal.lfilter_zi(b, a) * u for (b, a), u in zip(self._tf, u0, strict=True)]
+        self.state = np.array([scipy.signal.lfilter_zi(b, a) * u for (b, a), u in zip(self._tf, u0, strict=True)])
 
     def run(self, u: np.ndarray) -> np.ndarray:
         """Responses to the input block ``u`` (shape (n, n_osc)), shape (n, n_osc)."""
-        if self._zi is None:
+        if self.state is None:
             self.start(u[0])
-        out = np.empty_like(u, dtype=float)
-        assert self._zi is not None
-        for r, (b, a) in enumerate(self._tf):
-            out[:, r], self._zi[r] = scipy.signal.lfilter(b, a, u[:, r], zi=self._zi[r])
+        assert self.state is not None
+        out = np.empty(u.shape)
+        oscillator_bank(self.coefficients, self.state, np.ascontiguousarray(u, dtype=np.float64), out)
         return out
 
 
@@ -65,34 +69,6 @@ def _element_table(table: np.ndarray) -> np.ndarray:
     n_el = table.shape[0] // 2 - 1
     idx = 2 * np.arange(n_el)[:, None] + np.arange(4)[None, :]
     return table[idx]
-
-
-def _runs(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Starts and ends of the runs of equal element index (the contact point moves slowly)."""
-    cuts = np.flatnonzero(np.diff(e)) + 1
-    return np.concatenate([[0], cuts]), np.concatenate([cuts, [len(e)]])
-
-
-def _gather(table_e: np.ndarray, e: np.ndarray, nv: np.ndarray) -> np.ndarray:
-    """``N(x) @ table`` from an element table (see :func:`_element_table`), shape (n, m)."""
-    starts, ends = _runs(e)
-    if len(starts) > max(16, len(e) // 32):
-        return np.einsum("nk,nkm->nm", nv, table_e[e], optimize=False)
-    out = np.empty((len(e), table_e.shape[2]))
-    for a, b in zip(starts, ends, strict=True):
-        out[a:b] = nv[a:b] @ table_e[e[a]]
-    return out
-
-
-def _quadratic(mat_e: np.ndarray, e: np.ndarray, nv: np.ndarray) -> np.ndarray:
-    """``N(x) A N(x)ᵀ`` per sample from per-element 4×4 blocks, shape (n,)."""
-    starts, ends = _runs(e)
-    if len(starts) > max(16, len(e) // 32):
-        return np.einsum("ni,nij,nj->n", nv, mat_e[e], nv, optimize=False)
-    out = np.empty(len(e))
-    for a, b in zip(starts, ends, strict=True):
-        out[a:b] = np.sum((nv[a:b] @ mat_e[e[a]]) * nv[a:b], axis=1)
-    return out
 
 
 class StripDynamics:
@@ -132,10 +108,9 @@ class StripDynamics:
         table = np.hstack([phi, resid @ n_las.T, (resid @ mh)[:, None], (resid @ mp)[:, None]])
         self._table_e = _element_table(table)
         self._phi_e = _element_table(phi)
-        idx = 2 * np.arange(len(self._nodes) - 1)[:, None] + np.arange(4)[None, :]
-        self._resid_e = resid[idx[:, :, None], idx[:, None, :]]  # (n_elements, 4, 4)
-        self._res_l_heave = n_las @ resid @ mh
-        self._res_l_pitch = n_las @ resid @ mp
+        self._coef = pack_coefficients(
+            self.phi_lasers, self.g_heave, self.g_pitch, n_las @ resid @ mh, n_las @ resid @ mp
+        )
         self.oscillators = SecondOrder(w, self.zeta, 1.0 / fs_hz)
 
     def static_deflection(self, x_obs: Sequence[float], x_load: float) -> np.ndarray:
@@ -168,54 +143,44 @@ class StripDynamics:
         u_contact : ndarray, shape (n,)
             Relative deflection at the contact point, m, positive down.
         """
-        n_m, n_l = self.n_modes, len(self.laser_x)
-        e, nv = self.model.hermite(x_c)
-        g = _gather(self._table_e, e, nv)
-        phi_c = g[:, :n_m]
-        f_col = force[:, None]
-        modal_force = phi_c * f_col
-        has_frame, has_roll = bool(np.any(frame_acc)), bool(np.any(roll_acc))
-        if has_frame:
-            modal_force += frame_acc[:, None] * self.g_heave
-        if has_roll:
-            modal_force += roll_acc[:, None] * self.g_pitch
+        n, n_l = len(x_c), len(self.laser_x)
+        self._check_inside(x_c)
+        x2, f2 = (x_c, force) if second is None else second
         if second is not None:
-            x2, f2 = second
-            e2, nv2 = self.model.hermite(x2)
-            g2 = _gather(self._table_e, e2, nv2)
-            modal_force += g2[:, :n_m] * f2[:, None]
-        q = self.oscillators.run(modal_force)
-        u_l = np.einsum("nr,lr->nl", q, self.phi_lasers, optimize=False)  # no BLAS threads for tiny dims
-        u_l += g[:, n_m : n_m + n_l] * f_col
-        if has_frame:
-            u_l += frame_acc[:, None] * self._res_l_heave
-        if has_roll:
-            u_l += roll_acc[:, None] * self._res_l_pitch
-        # residual at the contact point: N(x_c) R N(x_c)ᵀ, from the 4 active DOFs of its element
-        u_c = np.einsum("nr,nr->n", phi_c, q)
-        u_c += _quadratic(self._resid_e, e, nv) * force
-        if has_frame:
-            u_c += g[:, n_m + n_l] * frame_acc
-        if has_roll:
-            u_c += g[:, n_m + n_l + 1] * roll_acc
+            self._check_inside(x2)
+        osc = self.oscillators
+        if osc.state is None:
+            first2 = None if second is None else (float(x2[0]), float(f2[0]))
+            self.start(float(x_c[0]), float(force[0]), float(frame_acc[0]), float(roll_acc[0]), first2)
+        u_l, u_c, u_2 = np.empty((n, n_l)), np.empty(n), np.empty(n)
+        f64 = np.float64
+        strip_step(
+            np.ascontiguousarray(x_c, dtype=f64),
+            np.ascontiguousarray(force, dtype=f64),
+            np.ascontiguousarray(frame_acc, dtype=f64),
+            np.ascontiguousarray(roll_acc, dtype=f64),
+            np.ascontiguousarray(x2, dtype=f64),
+            np.ascontiguousarray(f2, dtype=f64),
+            second is not None,
+            self._nodes,
+            self._table_e,
+            self._resid,
+            osc.coefficients,
+            osc.state,
+            self._coef,
+            u_l,
+            u_c,
+            u_2,
+        )
         if second is not None:
-            u_l += g2[:, n_m : n_m + n_l] * f2[:, None]
-            u_c += self._cross_residual(e, nv, e2, nv2) * f2
-            u_2 = np.einsum("nr,nr->n", g2[:, :n_m], q) + _quadratic(self._resid_e, e2, nv2) * f2
-            u_2 += self._cross_residual(e2, nv2, e, nv) * force
-            if has_frame:
-                u_2 += g2[:, n_m + n_l] * frame_acc
-            if has_roll:
-                u_2 += g2[:, n_m + n_l + 1] * roll_acc
             self.last_u_second = u_2
         return u_l, u_c
 
-    def _cross_residual(self, e1: np.ndarray, nv1: np.ndarray, e2: np.ndarray, nv2: np.ndarray) -> np.ndarray:
-        """``N(x₁) R N(x₂)ᵀ`` per sample (the truncated modes between two points), shape (n,)."""
-        idx = 2 * np.asarray(e1)[:, None] + np.arange(4)[None, :]
-        jdx = 2 * np.asarray(e2)[:, None] + np.arange(4)[None, :]
-        block = self._resid[idx[:, :, None], jdx[:, None, :]]  # (n, 4, 4)
-        return np.einsum("ni,nij,nj->n", nv1, block, nv2, optimize=False)
+    def _check_inside(self, x: np.ndarray) -> None:
+        """Raise the model's error for points off the strip (as :meth:`StripModel.hermite`)."""
+        half = self.model.slider.length_m / 2
+        if len(x) and max(-float(np.min(x)), float(np.max(x))) > half * (1 + 1e-9):
+            self.model.hermite(x)
 
     def start(
         self,
@@ -227,11 +192,11 @@ class StripDynamics:
     ) -> None:
         """Static equilibrium under the initial load (and a second wire's, ``(x_m, force_N)``)."""
         e, nv = self.model.hermite(np.array([x_c0]))
-        phi_c = _gather(self._phi_e, e, nv)[0]
+        phi_c = nv[0] @ self._phi_e[e[0]]
         u0 = phi_c * force0 + frame_acc0 * self.g_heave + roll_acc0 * self.g_pitch
         if second is not None:
             e2, nv2 = self.model.hermite(np.array([second[0]]))
-            u0 = u0 + _gather(self._phi_e, e2, nv2)[0] * second[1]
+            u0 = u0 + (nv2[0] @ self._phi_e[e2[0]]) * second[1]
         self.oscillators.start(u0)
 
 
