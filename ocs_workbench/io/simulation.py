@@ -59,6 +59,15 @@ def _schema(columns: dict[str, np.ndarray], units: dict[str, str | None], metada
     return pa.schema(fields, metadata={k.encode(): v.encode() for k, v in metadata.items()} or None)
 
 
+def _to_arrow(v: np.ndarray) -> pa.Array:
+    """A numeric or boolean numpy column as an Arrow array with no nulls (NaN stays NaN), like
+    ``pa.array(v)`` but without pyarrow's pandas checks (its first ``pa.array`` imports pandas, 0.3 s)."""
+    v = np.ascontiguousarray(v)
+    if v.dtype == np.bool_:
+        return pa.Array.from_buffers(pa.bool_(), len(v), [None, pa.py_buffer(np.packbits(v, bitorder="little"))])
+    return pa.Array.from_buffers(pa.from_numpy_dtype(v.dtype), len(v), [None, pa.py_buffer(v)])
+
+
 class ParquetSink:
     """Atomic, row-group-streaming writer of the run and truth Parquet files plus masts/events."""
 
@@ -100,7 +109,7 @@ class ParquetSink:
                 self._tmp[key], schema, use_dictionary=False, compression="snappy", write_page_checksum=True
             )
         w = self._writers[key]
-        table = pa.Table.from_arrays([pa.array(v) for v in cols.values()], schema=w.schema)
+        table = pa.Table.from_arrays([_to_arrow(v) for v in cols.values()], schema=w.schema)
         w.write_table(table, row_group_size=self._rg)
 
     def write(self, run: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> None:

@@ -195,3 +195,53 @@ def oscillator_bank(ba, zi, u, out):
             z1 = x * b2 - y * a2
             out[i, r] = y
         zi[r, 0], zi[r, 1] = z0, z1
+
+
+@njit(cache=True, nogil=True)
+def heights_in_place(b0, theta, x, u):
+    """``u[i, j] ← (b0[i] + theta[i]·x[j]) − u[i, j]``: the strip underside's height from the
+    frame's line and the down-positive deflection ``u`` (n, n_points), m, in place."""
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            u[i, j] = (b0[i] + theta[i] * x[j]) - u[i, j]
+
+
+@njit(cache=True, nogil=True)
+def frame_plane(b0, theta, x, out):
+    """``out[i, j] = b0[i] + theta[i]·x[j]``: the frame's line at the points ``x``, m."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = b0[i] + theta[i] * x[j]
+
+
+@njit(cache=True, nogil=True)
+def ranges_f32(z, base_m, offsets_mm, out, col0):
+    """``out[:, col0 + j] = float32(1000·(z[:, j] − base_m) − offsets_mm[j])``: laser ranges, mm."""
+    for j in range(z.shape[1]):
+        for i in range(z.shape[0]):
+            out[i, col0 + j] = np.float32(1000.0 * (z[i, j] - base_m) - offsets_mm[j])
+
+
+@njit(cache=True, nogil=True)
+def add_noise_f32(out, noise, scale):
+    """``out += noise · scale`` in float32 (the product rounded to float32 first, as numpy's
+    ``noise *= scale; out += noise``); ``noise`` (n, m) row-major, ``out`` any layout."""
+    for j in range(out.shape[1]):
+        for i in range(out.shape[0]):
+            out[i, j] = out[i, j] + np.float32(noise[i, j] * scale)
+
+
+@njit(cache=True, nogil=True)
+def abs_max_rows(x, a, e):
+    """``np.max(np.abs(x[a:e]), axis=1)`` (NaN if a row holds one), shape (e − a,)."""
+    out = np.empty(e - a)
+    for i in range(a, e):
+        m = 0.0
+        for j in range(x.shape[1]):
+            v = abs(x[i, j])
+            if v > m or np.isnan(v):
+                m = v
+                if np.isnan(v):
+                    break
+        out[i - a] = m
+    return out

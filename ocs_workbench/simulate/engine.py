@@ -9,9 +9,10 @@ import numpy as np
 
 from ..estimate.filters import band_limited_acceleration
 from ..io.simulation import TRUTH_UNITS
+from ..kernels.strip import abs_max_rows, add_noise_f32, frame_plane, heights_in_place, ranges_f32
 from .drives import LabDrive, SimSetup
 from .dynamics import FrameFollower, StripDynamics
-from .sensors import apply_dirt, heights_to_ranges_mm
+from .sensors import apply_dirt
 
 
 def _roll(setup: SimSetup, w_roll: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,6 +47,7 @@ def _blocks(setup: SimSetup) -> Iterator[dict[str, np.ndarray]]:
     for j0 in range(0, setup.n_samples, setup.block_rows):
         nb = min(setup.block_rows, setup.n_samples - j0)
         t = np.arange(j0 * k, (j0 + nb) * k, dtype=np.int64) / fs_int
+        time_s = t if k == 1 else np.arange(j0, j0 + nb, dtype=np.int64) / setup.fs_hz
         c, v = drive.kinematics(t)
         sp, second = None, None
         reach2 = np.zeros(len(t), dtype=bool)  # a second wire within the strip's reach (an overlap)
@@ -77,13 +79,16 @@ def _blocks(setup: SimSetup) -> Iterator[dict[str, np.ndarray]]:
             started = True
         u_l, u_c = dyn.step(x_c, p, b_acc, theta_acc, second)
         sl = slice(None, None, k)
-        z_l = (b0[:, None] + theta[:, None] * laser_x[None, :] - u_l)[sl]
-        z_f = (b0[:, None] + theta[:, None] * frame_x[None, :])[sl]
+        heights_in_place(b0, theta, laser_x, u_l)  # u_l becomes the strip's heights
+        z_l = u_l[sl]
+        z_f = np.empty((len(t), len(frame_x)))
+        frame_plane(b0, theta, frame_x, z_f)
+        z_f = z_f[sl]
         z_c = (b0 + theta * x_c - u_c)[sl]
         p2 = np.zeros(len(t)) if second is None else second[1]
         x2 = np.full(len(t), np.nan) if second is None else second[0]
         yield {
-            "time_s": np.arange(j0, j0 + nb, dtype=np.int64) / setup.fs_hz,
+            "time_s": time_s,
             "chainage_m": c[sl],
             "speed_kmh": v[sl],
             "contact_force_N": (p + p2)[sl],
@@ -109,7 +114,7 @@ def _with_accel(blocks: Iterator[dict[str, np.ndarray]], fs_hz: float, band_hz: 
     def emit(b: dict[str, np.ndarray], a: int, e: int) -> dict[str, np.ndarray]:
         acc = band_limited_acceleration(b["_z_lasers"], fs_hz, band_hz)
         out = {key: val[a:e] for key, val in b.items()}
-        out["accel_max_m_s2"] = np.max(np.abs(acc[a:e]), axis=1)
+        out["accel_max_m_s2"] = abs_max_rows(acc, a, e)
         return out
 
     for blk in blocks:
@@ -138,14 +143,14 @@ def _finish(setup: SimSetup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dic
     row = 0
     for blk in blocks:
         n = len(blk["time_s"])
-        ranges = heights_to_ranges_mm(blk["_z_lasers"], h0, strip_off)
+        z_l = blk["_z_lasers"]
+        ranges32 = np.empty((n, len(names) + len(fnames)), dtype=np.float32, order="F")  # columns contiguous
+        ranges_f32(z_l, h0, strip_off, ranges32, 0)
         if fnames:
-            ranges = np.hstack([ranges, heights_to_ranges_mm(blk["_z_frame"], h0, frame_off)])
-        ranges32 = ranges.astype(np.float32)
+            ranges_f32(blk["_z_frame"], h0, frame_off, ranges32, len(names))
         if setup.noise_um > 0:
-            noise = setup.noise_rng.standard_normal(ranges.shape, dtype=np.float32)
-            noise *= np.float32(setup.noise_um * 1e-3)
-            ranges32 += noise
+            noise = setup.noise_rng.standard_normal(ranges32.shape, dtype=np.float32)  # row-major draws
+            add_noise_f32(ranges32, noise, np.float32(setup.noise_um * 1e-3))
         drop, spike = apply_dirt(ranges32, row, setup.dirt)
         run = {"time_s": blk["time_s"], "chainage_m": blk["chainage_m"], "speed_kmh": blk["speed_kmh"]}
         for i, name in enumerate([*names, *fnames]):
