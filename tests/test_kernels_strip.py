@@ -110,3 +110,34 @@ def test_strip_step_rejects_points_off_the_strip(default_config):
     x = np.full(10, default_config.slider.length_m)
     with pytest.raises(ModelError):
         dyn.step(x, np.ones(10), np.zeros(10), np.zeros(10))
+
+
+def test_height_range_noise_and_max_kernels_equal_numpy():
+    from ocs_workbench.kernels.strip import abs_max_rows, add_noise_f32, frame_plane, heights_in_place, ranges_f32
+
+    rng = np.random.default_rng(5)
+    n, m = 500, 5
+    b0, theta, x = 5.0 + rng.random(n), 1e-3 * rng.standard_normal(n), np.linspace(-0.4, 0.4, m)
+    u = 1e-3 * rng.standard_normal((n, m))
+    ref_z = b0[:, None] + theta[:, None] * x[None, :] - u
+    z = u.copy()
+    heights_in_place(b0, theta, x, z)
+    np.testing.assert_array_equal(z, ref_z)
+    plane = np.empty((n, 2))
+    frame_plane(b0, theta, x[:2], plane)
+    np.testing.assert_array_equal(plane, b0[:, None] + theta[:, None] * x[None, :2])
+    off = rng.standard_normal(m)
+    ref_r = (1000.0 * (ref_z - 5.2) - off[None, :]).astype(np.float32)
+    out = np.empty((n, m + 1), dtype=np.float32, order="F")
+    ranges_f32(z, 5.2, off, out, 1)
+    np.testing.assert_array_equal(out[:, 1:], ref_r)
+    noise = rng.standard_normal((n, m + 1), dtype=np.float32)
+    ref_n = out.copy()
+    scaled = noise.copy()
+    scaled *= np.float32(0.003)
+    ref_n += scaled
+    add_noise_f32(out, noise, np.float32(0.003))
+    np.testing.assert_array_equal(out, ref_n)
+    z[7, 2] = np.nan
+    z[9, 0] = -9.0
+    np.testing.assert_array_equal(abs_max_rows(z, 3, 400), np.max(np.abs(z[3:400]), axis=1))
