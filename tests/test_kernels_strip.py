@@ -141,3 +141,17 @@ def test_height_range_noise_and_max_kernels_equal_numpy():
     z[7, 2] = np.nan
     z[9, 0] = -9.0
     np.testing.assert_array_equal(abs_max_rows(z, 3, 400), np.max(np.abs(z[3:400]), axis=1))
+
+
+def test_noise_stream_gives_the_one_call_draws():
+    from ocs_workbench.simulate.noise import NoiseStream
+
+    ref = np.random.default_rng(4).standard_normal((1001, 7), dtype=np.float32)
+    stream = NoiseStream(np.random.default_rng(4), 7, 1001, 300)
+    got = np.vstack([stream.take(n) for n in (3, 500, 1, 497)])
+    stream.close()
+    np.testing.assert_array_equal(got, ref)
+    per_block = np.random.default_rng(4)  # what the simulator drew before: one call per block
+    np.testing.assert_array_equal(
+        np.vstack([per_block.standard_normal((n, 7), dtype=np.float32) for n in (3, 998)]), ref
+    )

@@ -12,6 +12,7 @@ from ..io.simulation import TRUTH_UNITS
 from ..kernels.strip import abs_max_rows, add_noise_f32, frame_plane, heights_in_place, ranges_f32
 from .drives import LabDrive, SimSetup
 from .dynamics import FrameFollower, StripDynamics
+from .noise import NoiseStream
 from .sensors import apply_dirt
 
 
@@ -135,32 +136,43 @@ def _with_accel(blocks: Iterator[dict[str, np.ndarray]], fs_hz: float, band_hz: 
 def _finish(setup: SimSetup, blocks: Iterator[dict]) -> Iterator[tuple[dict, dict, dict]]:
     """Lasers with noise and dirt: yields (run columns, truth columns, noiseless heights)."""
     cfg = setup.cfg
-    h0 = cfg.sensors.base_height_m
-    strip_off = np.asarray([las.offset_mm for las in cfg.sensors.laser], dtype=float)
-    frame_off = np.asarray([las.offset_mm for las in cfg.sensors.frame_laser], dtype=float)
     names = [las.column for las in cfg.sensors.laser]
     fnames = [las.column for las in cfg.sensors.frame_laser] if setup.measured else []
-    row = 0
-    for blk in blocks:
-        n = len(blk["time_s"])
-        z_l = blk["_z_lasers"]
-        ranges32 = np.empty((n, len(names) + len(fnames)), dtype=np.float32, order="F")  # columns contiguous
-        ranges_f32(z_l, h0, strip_off, ranges32, 0)
-        if fnames:
-            ranges_f32(blk["_z_frame"], h0, frame_off, ranges32, len(names))
-        if setup.noise_um > 0:
-            noise = setup.noise_rng.standard_normal(ranges32.shape, dtype=np.float32)  # row-major draws
-            add_noise_f32(ranges32, noise, np.float32(setup.noise_um * 1e-3))
-        drop, spike = apply_dirt(ranges32, row, setup.dirt)
-        run = {"time_s": blk["time_s"], "chainage_m": blk["chainage_m"], "speed_kmh": blk["speed_kmh"]}
-        for i, name in enumerate([*names, *fnames]):
-            run[name] = ranges32[:, i]
-        truth = {key: blk[key] for key in TRUTH_UNITS if key in blk}
-        truth["dropout"] = drop
-        truth["spike"] = spike
-        truth = {key: truth[key] for key in TRUTH_UNITS}
-        yield run, truth, {"strip": blk["_z_lasers"], "frame": blk["_z_frame"]}
-        row += n
+    n_cols = len(names) + len(fnames)
+    noise = NoiseStream(setup.noise_rng, n_cols, setup.n_samples, setup.block_rows) if setup.noise_um > 0 else None
+    try:
+        row = 0
+        for blk in blocks:
+            ranges32 = _ranges(setup, blk, n_cols, noise)
+            drop, spike = apply_dirt(ranges32, row, setup.dirt)
+            run = {"time_s": blk["time_s"], "chainage_m": blk["chainage_m"], "speed_kmh": blk["speed_kmh"]}
+            for i, name in enumerate([*names, *fnames]):
+                run[name] = ranges32[:, i]
+            truth = {key: blk[key] for key in TRUTH_UNITS if key in blk}
+            truth["dropout"] = drop
+            truth["spike"] = spike
+            truth = {key: truth[key] for key in TRUTH_UNITS}
+            yield run, truth, {"strip": blk["_z_lasers"], "frame": blk["_z_frame"]}
+            row += len(blk["time_s"])
+    finally:
+        if noise is not None:
+            noise.close()
+
+
+def _ranges(setup: SimSetup, blk: dict[str, np.ndarray], n_cols: int, noise: NoiseStream | None) -> np.ndarray:
+    """The block's laser ranges with noise, float32 mm, shape (n, n_cols), columns contiguous."""
+    sensors = setup.cfg.sensors
+    h0 = sensors.base_height_m
+    n = len(blk["time_s"])
+    ranges32 = np.empty((n, n_cols), dtype=np.float32, order="F")
+    strip_off = np.asarray([las.offset_mm for las in sensors.laser], dtype=float)
+    ranges_f32(blk["_z_lasers"], h0, strip_off, ranges32, 0)
+    if n_cols > len(strip_off):
+        frame_off = np.asarray([las.offset_mm for las in sensors.frame_laser], dtype=float)
+        ranges_f32(blk["_z_frame"], h0, frame_off, ranges32, len(strip_off))
+    if noise is not None:  # the same row-major draws as one standard_normal((n, n_cols)) per block
+        add_noise_f32(ranges32, noise.take(n), np.float32(setup.noise_um * 1e-3))
+    return ranges32
 
 
 def stream_blocks(setup: SimSetup) -> Iterator[tuple[dict, dict, dict]]:
