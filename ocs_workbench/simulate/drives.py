@@ -70,7 +70,7 @@ class TrackDrive:
 
     def force(self, t: np.ndarray, c: np.ndarray, v: np.ndarray, sp: tuple | None = None) -> np.ndarray:
         fm = self.force_model.mean(v)
-        p = self.force_model.deterministic(self.line, c, v, sp) + fm * self.random_force.next(len(t))
+        p = self.force_model.deterministic(self.line, c, v, sp, fm) + fm * self.random_force.next(len(t))
         _add_pulses(p, t, self.pulses)
         for t0, dur in self.losses:
             p[(t >= t0) & (t <= t0 + dur)] = 0.0

@@ -121,11 +121,19 @@ class ForceModel:
     def mean(self, v_kmh: np.ndarray | float) -> np.ndarray:
         return np.maximum(self.min_mean_N, self.a * np.asarray(v_kmh, dtype=float) ** 2 + self.b)
 
-    def deterministic(self, line: LineModel, c: np.ndarray, v_kmh: np.ndarray, sp: tuple | None = None) -> np.ndarray:
+    def deterministic(
+        self,
+        line: LineModel,
+        c: np.ndarray,
+        v_kmh: np.ndarray,
+        sp: tuple | None = None,
+        mean_N: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The span- and dropper-periodic force, N (``mean_N``: :meth:`mean` of ``v_kmh`` if known)."""
         _, s, length = line.span(c) if sp is None else sp
         n_d = np.maximum(1.0, np.round(length / self.dropper_spacing_m))
         shape = 1.0 + self.span_ratio * np.cos(2 * np.pi * s) + self.dropper_ratio * np.cos(2 * np.pi * s * n_d)
-        return self.mean(v_kmh) * shape
+        return (self.mean(v_kmh) if mean_N is None else mean_N) * shape
 
     @property
     def random_ratio(self) -> float:
