@@ -128,7 +128,7 @@ def test_height_range_noise_and_max_kernels_equal_numpy():
     np.testing.assert_array_equal(plane, b0[:, None] + theta[:, None] * x[None, :2])
     off = rng.standard_normal(m)
     ref_r = (1000.0 * (ref_z - 5.2) - off[None, :]).astype(np.float32)
-    out = np.empty((n, m + 1), dtype=np.float32, order="F")
+    out = np.zeros((n, m + 1), dtype=np.float32, order="F")
     ranges_f32(z, 5.2, off, out, 1)
     np.testing.assert_array_equal(out[:, 1:], ref_r)
     noise = rng.standard_normal((n, m + 1), dtype=np.float32)
@@ -155,3 +155,16 @@ def test_noise_stream_gives_the_one_call_draws():
     np.testing.assert_array_equal(
         np.vstack([per_block.standard_normal((n, 7), dtype=np.float32) for n in (3, 998)]), ref
     )
+
+
+def test_periodic_force_kernel_equals_numpy():
+    from ocs_workbench.simulate.line import ForceModel
+
+    rng = np.random.default_rng(9)
+    s, length, v = rng.random(4000), rng.uniform(40.0, 70.0, 4000), rng.uniform(0.0, 300.0, 4000)
+    fm = ForceModel()
+    n_d = np.maximum(1.0, np.round(length / fm.dropper_spacing_m))
+    shape = 1.0 + fm.span_ratio * np.cos(2 * np.pi * s) + fm.dropper_ratio * np.cos(2 * np.pi * s * n_d)
+    ref = np.maximum(fm.min_mean_N, fm.a * v**2 + fm.b) * shape
+    got = fm.deterministic(None, np.zeros(4000), v, (None, s, length))
+    np.testing.assert_allclose(got, ref, rtol=1e-15, atol=0)

@@ -245,3 +245,14 @@ def abs_max_rows(x, a, e):
                     break
         out[i - a] = m
     return out
+
+
+@njit(cache=True, nogil=True)
+def periodic_force(s, length_m, mean_N, span_ratio, dropper_ratio, dropper_spacing_m, out):
+    """``out = mean_N·(1 + span_ratio·cos(2πs) + dropper_ratio·cos(2πs·n_d))``, ``n_d`` =
+    ``max(1, round(length_m / dropper_spacing_m))`` (numpy's operations in its order)."""
+    two_pi = 2 * np.pi
+    for i in range(s.shape[0]):
+        n_d = max(1.0, np.rint(length_m[i] / dropper_spacing_m))
+        shape = 1.0 + span_ratio * np.cos(two_pi * s[i]) + dropper_ratio * np.cos(two_pi * s[i] * n_d)
+        out[i] = mean_N[i] * shape

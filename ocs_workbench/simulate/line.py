@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from ..kernels.strip import periodic_force
+
 
 @dataclass(frozen=True)
 class Overbridge:
@@ -131,9 +133,12 @@ class ForceModel:
     ) -> np.ndarray:
         """The span- and dropper-periodic force, N (``mean_N``: :meth:`mean` of ``v_kmh`` if known)."""
         _, s, length = line.span(c) if sp is None else sp
-        n_d = np.maximum(1.0, np.round(length / self.dropper_spacing_m))
-        shape = 1.0 + self.span_ratio * np.cos(2 * np.pi * s) + self.dropper_ratio * np.cos(2 * np.pi * s * n_d)
-        return (self.mean(v_kmh) if mean_N is None else mean_N) * shape
+        fm = self.mean(v_kmh) if mean_N is None else mean_N
+        f64 = np.float64
+        s, length, fm = (np.ascontiguousarray(np.broadcast_to(a, np.shape(s)), dtype=f64) for a in (s, length, fm))
+        out = np.empty(s.shape)
+        periodic_force(s, length, fm, self.span_ratio, self.dropper_ratio, self.dropper_spacing_m, out)
+        return out
 
     @property
     def random_ratio(self) -> float:
