@@ -148,3 +148,33 @@ def test_two_load_grid_pick_equals_numpy(default_config):
         np.testing.assert_array_equal(sub_found, ref_found[unsure])
         assert unsure[:30].all()  # exact ties are left to numpy
         assert unsure[60:].mean() < 0.15, unsure[60:].mean()  # (one-load rows: a force near 0)
+
+
+def test_free_rows_on_their_own_equal_the_scattered_ones():
+    """The fallback's free rows handled on their own (their line, the merge into the measured
+    fit) equal the same on the whole run's arrays (odd row counts, none/some/all rows unsolved,
+    all rows free)."""
+    from ocs_workbench.estimate.fallback import merge_fits, merged, scattered
+    from ocs_workbench.estimate.frames import free_line_at, free_line_rows
+    from ocs_workbench.estimate.pointload import PointLoadFit
+
+    rng = np.random.default_rng(6)
+    for n, share in ((2999, 0.1), (501, 1.0), (7, 0.5)):
+        rows = rng.random(n) < share
+        idx = np.flatnonzero(rows)
+        k = len(idx)
+        slope = rng.normal(0, 1e-3, k)
+        full_slope = np.zeros(n)
+        full_slope[idx] = slope
+        for unsolved in (0.0, 0.3, 1.0):
+            f = np.where(rng.random(k) < unsolved, np.nan, rng.uniform(0, 200, k))
+            fit = PointLoadFit(f, f + 1, rng.normal(0, 1e-3, k), f * 2, rng.integers(0, 6, k))
+            np.testing.assert_array_equal(
+                free_line_rows(fit, slope, idx, n), free_line_at(scattered(fit, rows), full_slope, rows)
+            )
+            g = rng.normal(0, 1, n)
+            other = PointLoadFit(g, g, g, g, rng.integers(0, 6, n))
+            want, got = merge_fits(other, scattered(fit, rows), rows), merged(other, fit, idx)
+            for a, b in zip(want.__dict__.values(), got.__dict__.values(), strict=True):
+                assert a.dtype == b.dtype
+                np.testing.assert_array_equal(a, b)

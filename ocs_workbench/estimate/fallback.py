@@ -16,21 +16,37 @@ Runs whose frame lasers all read take none of this (their results are the measur
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
 
 from ..kernels.frame import line_minus
-from .frames import FitPasses, RollOf, SpringBases, free_line_at
+from .frames import FitPasses, RollOf, SpringBases, free_line_rows
 from .pointload import PointLoadFit
 
-__all__ = ["FallbackSolve", "merge_fits", "with_free_rows"]
+__all__ = ["FallbackSolve", "merge_fits", "merged", "scattered", "with_free_rows"]
 
 #: (solver "measured"/"free", relative deflection for the damping or None, deflection to fit or
-#: None (the spring bases'), rows to solve (n,) bool) → (fit, q_dyn (n, k), deflection fitted (n, L))
+#: None (the spring bases'), rows to solve (n,) bool) → (fit, q_dyn (n, k), deflection fitted):
+#: "measured" all n rows (deflection (n, L), fit (n,)); "free" the rows only (the deflection to fit
+#: given on them, (k, L); fit and deflection fitted of those k rows)
 FallbackSolve = Callable[
     [str, np.ndarray | None, np.ndarray | None, np.ndarray], tuple[PointLoadFit, np.ndarray, np.ndarray]
 ]
+
+
+def merged(a: PointLoadFit, b: PointLoadFit, idx: np.ndarray) -> PointLoadFit:
+    """``a`` (n rows) with the rows ``idx`` (k,) int taken from ``b`` (k rows): what
+    ``merge_fits(a, scattered(b, rows), rows)`` gives, without the (n,) temporaries."""
+
+    def put(x, y):
+        out = np.array(x, dtype=np.result_type(x, y))
+        out[idx] = y
+        return out
+
+    return PointLoadFit(put(a.force_N, b.force_N), put(a.position_m, b.position_m), put(a.offset_m, b.offset_m),
+                        put(a.residual_rms_m, b.residual_rms_m), put(a.n_lasers, b.n_lasers))  # fmt: skip
 
 
 def merge_fits(a: PointLoadFit, b: PointLoadFit, rows_b: np.ndarray) -> PointLoadFit:
@@ -46,6 +62,17 @@ def merge_fits(a: PointLoadFit, b: PointLoadFit, rows_b: np.ndarray) -> PointLoa
         pick(a.residual_rms_m, b.residual_rms_m),
         pick(a.n_lasers, b.n_lasers),
     )
+
+
+def scattered(fit: PointLoadFit, rows: np.ndarray) -> PointLoadFit:
+    """The fit of the rows ``rows`` (n,) bool as a fit of all n rows (the others not solved: NaN,
+    offset 0, no lasers: what the fit gives a row without readings)."""
+    n = len(rows)
+    out = PointLoadFit(np.full(n, np.nan), np.full(n, np.nan), np.zeros(n), np.full(n, np.nan),
+                       np.zeros(n, dtype=np.asarray(fit.n_lasers).dtype))  # fmt: skip
+    for f in dataclasses.fields(out):  # (astuple would copy)
+        getattr(out, f.name)[rows] = getattr(fit, f.name)
+    return out
 
 
 def with_free_rows(
@@ -64,27 +91,29 @@ def with_free_rows(
     the measured rows (NaN on the free rows: the two-contact check judges measured rows only).
     """
     y, x = laser_height_m, np.asarray(laser_x_m, dtype=float)
-    measured = ~free
-    fit_m, q_m, vs_m = solve("measured", bases.deflection_m, None, measured)
+    idx = np.flatnonzero(free)  # the free rows' work on those rows only (the damping: near them)
+    y_f = np.asarray(y, dtype=float)[idx]
+    fit_m, q_m, vs_m = solve("measured", bases.deflection_m, None, ~free)  # (NaN on the free rows)
     line = bases.line_m.copy()
 
-    def line_with(fit: PointLoadFit, slope: np.ndarray) -> np.ndarray:
+    def line_with(fit: PointLoadFit, slope_f: np.ndarray) -> np.ndarray:
         out = line.copy()
-        out[free] = free_line_at(fit, slope, free)
+        out[idx] = free_line_rows(fit, slope_f, idx, len(free))
         return out
 
     def v_rel(ln: np.ndarray) -> np.ndarray:
         return line_minus(np.ascontiguousarray(ln), x, np.ascontiguousarray(y, dtype=float))
 
-    zero = np.zeros(len(y))
-    first, _, _ = solve("free", bases.deflection_m, -y, free)
-    fit_f, q_f, vs_f = solve("free", v_rel(line_with(first, zero)), -y, free)
+    zero = np.zeros(len(idx))
+    first, _, _ = solve("free", bases.deflection_m, -y_f, free)
+    fit_f, q_f, vs_f = solve("free", v_rel(line_with(first, zero)), -y_f, free)
     slope = zero
     if roll_of is not None:  # the roll from that pass, then the fit with it known
-        slope = np.where(free, roll_of(np.where(free[:, None], vs_f, np.nan), fit_f), 0.0)
+        vs_all = np.full(np.shape(y), np.nan)
+        vs_all[idx] = vs_f
+        slope = roll_of(vs_all, scattered(fit_f, free))[idx]
         ln = line_with(fit_f, slope)
-        fit_f, q_f, _ = solve("free", v_rel(ln), -y - slope[:, None] * x[None, :], free)
-    fit = merge_fits(fit_m, fit_f, free)
-    q_dyn = np.where(free[:, None], q_f, q_m)
-    vs_m = np.where(free[:, None], np.nan, vs_m)
-    return (fit, q_dyn, line_with(fit_f, slope)), vs_m
+        fit_f, q_f, _ = solve("free", v_rel(ln), -y_f - slope[:, None] * x[None, :], free)
+    q_dyn = q_m.copy()
+    q_dyn[idx] = q_f[idx]
+    return (merged(fit_m, fit_f, idx), q_dyn, line_with(fit_f, slope)), vs_m

@@ -39,6 +39,7 @@ __all__ = [
     "frame_mode",
     "free_line",
     "free_line_at",
+    "free_line_rows",
     "tare_ranges",
 ]
 
@@ -281,6 +282,21 @@ def free_line_at(fit: PointLoadFit, slope: np.ndarray, rows: np.ndarray) -> np.n
         idx = np.flatnonzero(solved)
         b0 = np.interp(np.flatnonzero(rows), idx, offset[idx])
     return np.stack([-b0, -np.asarray(slope)[rows]], axis=1)
+
+
+def free_line_rows(fit: PointLoadFit, slope: np.ndarray, idx: np.ndarray, n: int) -> np.ndarray:
+    """``free_line_at(scattered(fit, rows), slope_full, rows)`` (k, 2) from the fit of the rows
+    ``idx`` (k,) int of n rows alone (``fit`` and ``slope`` (k,) on those rows): the unsolved
+    rows' β interpolated between the solved ones among them, as there (the same values)."""
+    solved = np.isfinite(fit.force_N)
+    offset = np.asarray(fit.offset_m, dtype=float)
+    if solved.all() and len(idx) == n:
+        b0 = offset
+    elif not solved.any():
+        b0 = np.zeros(len(idx))
+    else:
+        b0 = np.interp(idx, idx[solved], offset[solved])
+    return np.stack([-b0, -np.asarray(slope)], axis=1)
 
 
 _MODES = {"measured": MeasuredFrame, "fixed": FixedFrame, "free": FreeFrame}

@@ -59,11 +59,11 @@ def fit_frame(cfg: Config, frame, name: str, parts, bases, loads, y: np.ndarray,
         else:
             q_dyn = loads.q_dyn(v_rel, n)
             last["v_rel"], last["q_dyn"] = v_rel, q_dyn
+        if which == "free":  # the free rows only (rows are solved independently): their fit and deflection
+            deflection = bases.deflection_m[rows] if deflection_m is None else deflection_m  # given on the rows
+            vs = deflection + q_dyn[rows] @ loads.psi_l.T
+            return solvers[which](vs), q_dyn, vs
         deflection = bases.deflection_m if deflection_m is None else deflection_m
-        if which == "free":  # the free rows only: rows are solved independently
-            vs = np.full(deflection.shape, np.nan)
-            vs[rows] = deflection[rows] + q_dyn[rows] @ loads.psi_l.T
-            return scattered(solvers[which](vs[rows]), rows), q_dyn, vs
         vs = deflection + q_dyn @ loads.psi_l.T
         vs[~rows] = np.nan
         if deflection_m is None or roll_fitted:  # the two-contact check reads the last pass (its roll fitted: a
@@ -82,17 +82,6 @@ def fit_frame(cfg: Config, frame, name: str, parts, bases, loads, y: np.ndarray,
     else:
         fit, q_dyn, line = frame.fit(solve, bases, y, fit_roll)
     return fit, q_dyn, line, last["vs"], free_rows
-
-
-def scattered(fit: PointLoadFit, rows: np.ndarray) -> PointLoadFit:
-    """The fit of the rows ``rows`` (n,) bool as a fit of all n rows (the others not solved: NaN,
-    offset 0, no lasers: what the fit gives a row without readings)."""
-    n = len(rows)
-    out = PointLoadFit(np.full(n, np.nan), np.full(n, np.nan), np.zeros(n), np.full(n, np.nan),
-                       np.zeros(n, dtype=np.asarray(fit.n_lasers).dtype))  # fmt: skip
-    for f in dataclasses.fields(out):  # (astuple would copy)
-        getattr(out, f.name)[rows] = getattr(fit, f.name)
-    return out
 
 
 def faults_removed(clean: CleanLasers, laser_range_m: np.ndarray, fs: float, checking: bool):
