@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocs_workbench.estimate.pointload import GreenTable
+from ocs_workbench.estimate.pointload import GreenTable, PointLoadFit
 from ocs_workbench.estimate.selfcheck import laser_noise
 from ocs_workbench.kernels.robust import (
     chunk_nanmedian,
+    leverage_at,
     leverage_rows,
     median_and_mad,
     median_finite,
@@ -67,6 +68,34 @@ def test_leverage_equals_numpy(default_config, with_offset):
     from selfcheck_reference import leverage_generic
 
     np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))  # bit for bit
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+@pytest.mark.parametrize("laser_x", [None, (-0.5, -0.1, 0.3), (-0.48, -0.35, -0.2, 0.0, 0.1, 0.25, 0.4, 0.47)])
+def test_leverage_at_equals_leverage_rows(default_config, with_offset, laser_x):
+    """The fused leverage (G and dG/da per row inside the pass) equals the leverage on the whole
+    run's G and dG/da, as the self-check computed it, bit for bit: positions NaN, infinite and
+    beyond the strip, forces NaN, infinite and 0, odd row counts, any number of lasers."""
+    from ocs_workbench.estimate.selfcheck import leverage
+
+    model = build_model(default_config)
+    table = GreenTable(model, default_config.sensors.laser_x_m if laser_x is None else laser_x)
+    rng = np.random.default_rng(7)
+    n = 4001
+    a = rng.uniform(-1.0, 1.0, n)
+    a[rng.random(n) < 0.03] = np.nan
+    a[5], a[6] = np.inf, -np.inf
+    p = rng.uniform(0, 200, n)
+    p[rng.random(n) < 0.03] = np.nan
+    p[::11] = 0.0
+    p[7], p[8] = np.inf, -np.inf
+    g, dg = table.with_slope(np.where(np.isfinite(a), a, 0.0))
+    want = leverage_rows(g, dg, np.nan_to_num(p), with_offset, 1e-9)
+    coef = table.coefficients(np.arange(len(table.laser_x_m)))
+    got = leverage_at(coef, table.nodes_m, table.inv_h_per_m, a, p, with_offset, 1e-9)
+    np.testing.assert_array_equal(got, want)
+    fit = PointLoadFit(p, a, np.zeros(n), np.zeros(n), np.full(n, 3))
+    np.testing.assert_array_equal(leverage(fit, table, with_offset), want)
 
 
 def test_chunk_median_equals_numpy():

@@ -32,7 +32,7 @@ from ..kernels.checks import (
     studentised_chunk_medians,
 )
 from ..kernels.faults import hysteresis_rows, second_differences, stuck_rows
-from ..kernels.robust import leverage_rows, median_and_mad, noise_samples
+from ..kernels.robust import leverage_at, median_and_mad, noise_samples
 from .pointload import GreenTable, PointLoadFit
 from .preprocess import dilate
 
@@ -105,9 +105,9 @@ def laser_residuals(vs_m: np.ndarray, fit: PointLoadFit, table: GreenTable, with
 
 def leverage(fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:
     """The fit's leverage h at each laser (diagonal of the linearised hat matrix), shape (n, L)."""
-    a = np.where(np.isfinite(fit.position_m), fit.position_m, 0.0)
-    g, dg = table.with_slope(a)
-    return leverage_rows(g, dg, np.nan_to_num(fit.force_N), with_offset, 1e-9)  # compiled, one pass
+    a, p = (np.ascontiguousarray(v, dtype=float) for v in (fit.position_m, fit.force_N))
+    coef = table.coefficients(np.arange(len(table.laser_x_m)))  # G, dG/da per row inside the pass:
+    return leverage_at(coef, table.nodes_m, table.inv_h_per_m, a, p, bool(with_offset), 1e-9)  # compiled
 
 
 def laser_noise(residual_m: np.ndarray, use: np.ndarray) -> np.ndarray:

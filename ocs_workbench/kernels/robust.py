@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .pointload import green_and_slope_at
+
 
 @njit(cache=True, nogil=True)
 def _invert(a, inv):
@@ -43,6 +45,56 @@ def _invert(a, inv):
                         inv[r, t] -= f * inv[c, t]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
+    """One row of :func:`leverage_rows`: ``out`` (L,) from G ``g`` and dG/da ``dg`` (L,) and the
+    force ``p``; ``j0``, ``j1`` (L,), ``jtj``, ``inv`` (k, k) scratch."""
+    n_l = g.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for j in range(n_l):
+        j0[j] = g[j]
+        j1[j] = p * dg[j]
+        s0 += j0[j] ** 2
+        s1 += j1[j] ** 2
+        s2 += 1.0
+    n0, n1, c2 = np.sqrt(s0), np.sqrt(s1), 1.0  # the constant column: 1/√L after normalising
+    for j in range(n_l):
+        if n0 > 0:
+            j0[j] /= n0
+        if n1 > 0:
+            j1[j] /= n1
+    if with_offset and np.sqrt(s2) > 0:
+        c2 /= np.sqrt(s2)
+    t00 = t01 = t11 = t02 = t12 = t22 = 0.0
+    for j in range(n_l):
+        t00 += j0[j] * j0[j]
+        t01 += j0[j] * j1[j]
+        t11 += j1[j] * j1[j]
+        t02 += j0[j] * c2
+        t12 += j1[j] * c2
+        t22 += c2 * c2
+    jtj[0, 0], jtj[1, 1] = t00 + ridge, t11 + ridge
+    jtj[0, 1] = jtj[1, 0] = t01 + 0.0
+    if with_offset:
+        jtj[0, 2] = jtj[2, 0] = t02 + 0.0
+        jtj[1, 2] = jtj[2, 1] = t12 + 0.0
+        jtj[2, 2] = t22 + ridge
+    _invert(jtj, inv)
+    for j in range(n_l):
+        a0, a1 = j0[j], j1[j]
+        if with_offset:
+            u0 = ((0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]) + c2 * inv[2, 0]
+            u1 = ((0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]) + c2 * inv[2, 1]
+            u2 = ((0.0 + a0 * inv[0, 2]) + a1 * inv[1, 2]) + c2 * inv[2, 2]
+            out[j] = ((0.0 + u0 * a0) + u1 * a1) + u2 * c2
+        else:
+            u0 = (0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]
+            u1 = (0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]
+            out[j] = (0.0 + u0 * a0) + u1 * a1
+
+
 @njit(cache=True, nogil=True)
 def leverage_rows(g, dg, p, with_offset, ridge):
     """Diagonal of the linearised hat matrix of the point-load fit at each laser, shape (n, L).
@@ -70,49 +122,34 @@ def leverage_rows(g, dg, p, with_offset, ridge):
     jtj = np.empty((k, k))
     inv = np.empty((k, k))
     for i in range(n):
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        for j in range(n_l):
-            j0[j] = g[i, j]
-            j1[j] = p[i] * dg[i, j]
-            s0 += j0[j] ** 2
-            s1 += j1[j] ** 2
-            s2 += 1.0
-        n0, n1, c2 = np.sqrt(s0), np.sqrt(s1), 1.0  # the constant column: 1/√L after normalising
-        for j in range(n_l):
-            if n0 > 0:
-                j0[j] /= n0
-            if n1 > 0:
-                j1[j] /= n1
-        if with_offset and np.sqrt(s2) > 0:
-            c2 /= np.sqrt(s2)
-        t00 = t01 = t11 = t02 = t12 = t22 = 0.0
-        for j in range(n_l):
-            t00 += j0[j] * j0[j]
-            t01 += j0[j] * j1[j]
-            t11 += j1[j] * j1[j]
-            t02 += j0[j] * c2
-            t12 += j1[j] * c2
-            t22 += c2 * c2
-        jtj[0, 0], jtj[1, 1] = t00 + ridge, t11 + ridge
-        jtj[0, 1] = jtj[1, 0] = t01 + 0.0
-        if with_offset:
-            jtj[0, 2] = jtj[2, 0] = t02 + 0.0
-            jtj[1, 2] = jtj[2, 1] = t12 + 0.0
-            jtj[2, 2] = t22 + ridge
-        _invert(jtj, inv)
-        for j in range(n_l):
-            a0, a1 = j0[j], j1[j]
-            if with_offset:
-                u0 = ((0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]) + c2 * inv[2, 0]
-                u1 = ((0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]) + c2 * inv[2, 1]
-                u2 = ((0.0 + a0 * inv[0, 2]) + a1 * inv[1, 2]) + c2 * inv[2, 2]
-                out[i, j] = ((0.0 + u0 * a0) + u1 * a1) + u2 * c2
-            else:
-                u0 = (0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]
-                u1 = (0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]
-                out[i, j] = (0.0 + u0 * a0) + u1 * a1
+        _leverage_row(g[i], dg[i], p[i], with_offset, ridge, j0, j1, jtj, inv, out[i])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def leverage_at(coef, nodes, inv_h, a, p, with_offset, ridge):
+    """:func:`leverage_rows` at the positions ``a`` (n,) (m; not finite taken as 0) with the force
+    ``p`` (n,) (N; as ``np.nan_to_num``), G and dG/da evaluated per row from the cubics (n_el, 4, L) (as
+    :func:`~ocs_workbench.kernels.pointload.green_and_slope_rows`) rather than as (n, L) inputs."""
+    n = a.shape[0]
+    n_l = coef.shape[2]
+    k = 3 if with_offset else 2
+    out = np.empty((n, n_l))
+    g = np.empty(n_l)
+    dg = np.empty(n_l)
+    j0 = np.empty(n_l)
+    j1 = np.empty(n_l)
+    jtj = np.empty((k, k))
+    inv = np.empty((k, k))
+    for i in range(n):
+        ai = a[i] if np.isfinite(a[i]) else 0.0
+        pi = p[i]
+        if np.isnan(pi):
+            pi = 0.0
+        elif np.isinf(pi):
+            pi = 1.7976931348623157e308 if pi > 0 else -1.7976931348623157e308
+        green_and_slope_at(coef, nodes, inv_h, ai, g, dg)
+        _leverage_row(g, dg, pi, with_offset, ridge, j0, j1, jtj, inv, out[i])
     return out
 
 
