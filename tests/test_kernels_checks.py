@@ -79,6 +79,37 @@ def test_residual_rows_equal_numpy():
     np.testing.assert_array_equal(residual_rows(vs, g, p, off, False), vs - p[:, None] * g)
 
 
+@pytest.mark.parametrize("laser_x", [None, (-0.45, 0.0, 0.3), (-0.48, -0.35, -0.2, 0.0, 0.1, 0.25, 0.4, 0.47)])
+def test_residual_at_equals_residual_rows(default_config, laser_x):
+    """The fused residual (G per row inside the pass) equals the residual on the whole run's G as
+    the self-check computed it, bit for bit: positions NaN, infinite and beyond the strip, NaN
+    forces and readings, odd row counts, any number of lasers, with and without the offset."""
+    from ocs_workbench.estimate.pointload import GreenTable, PointLoadFit
+    from ocs_workbench.estimate.selfcheck import laser_residuals
+    from ocs_workbench.kernels.checks import residual_at
+    from ocs_workbench.model.response import build_model
+
+    table = GreenTable(build_model(default_config), default_config.sensors.laser_x_m if laser_x is None else laser_x)
+    rng = np.random.default_rng(8)
+    n, n_l = 3001, len(table.laser_x_m)
+    vs = rng.normal(0, 1e-3, (n, n_l))
+    vs[rng.random(vs.shape) < 0.05] = np.nan
+    a = rng.uniform(-1.0, 1.0, n)
+    a[rng.random(n) < 0.03] = np.nan
+    a[3], a[4] = np.inf, -np.inf
+    p, off = rng.uniform(0, 200, n), rng.normal(0, 1e-4, n)
+    p[::9] = np.nan
+    g = table(np.where(np.isfinite(a), a, 0.0))
+    coef = table.coefficients(np.arange(n_l))
+    fit = PointLoadFit(p, a, off, np.zeros(n), np.full(n, 3))
+    for with_offset in (False, True):
+        want = residual_rows(vs, g, p, off if with_offset else p, with_offset)
+        got = residual_at(vs, coef, table.nodes_m, table.inv_h_per_m, a, p, off if with_offset else p, with_offset)
+        assert got.flags.f_contiguous
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(laser_residuals(vs, fit, table, with_offset), want)
+
+
 @pytest.mark.parametrize("size", [1, 3, 11, 41])
 def test_running_median_finite_equals_scipy(size):
     rng = np.random.default_rng(size)

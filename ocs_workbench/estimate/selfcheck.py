@@ -28,7 +28,7 @@ from ..kernels.checks import (
     misfit_rows,
     nan_running_median,
     offset_chunk_medians,
-    residual_rows,
+    residual_at,
     studentised_chunk_medians,
 )
 from ..kernels.faults import hysteresis_rows, second_differences, stuck_rows
@@ -97,10 +97,11 @@ def stuck_mask(values: np.ndarray, fs_hz: float) -> np.ndarray:
 
 def laser_residuals(vs_m: np.ndarray, fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:
     """Per-laser residual r = v − (P·G(x_L, a) + β), m, shape (n, L) (column-major); NaN where not fitted."""
-    a = np.where(np.isfinite(fit.position_m), fit.position_m, 0.0)
-    vs, p = np.ascontiguousarray(vs_m, dtype=float), np.ascontiguousarray(fit.force_N, dtype=float)
+    a, vs = np.ascontiguousarray(fit.position_m, dtype=float), np.ascontiguousarray(vs_m, dtype=float)
+    p = np.ascontiguousarray(fit.force_N, dtype=float)
     off = np.ascontiguousarray(fit.offset_m, dtype=float) if with_offset else p
-    return residual_rows(vs, np.ascontiguousarray(table(a), dtype=float), p, off, with_offset)  # compiled
+    coef = table.coefficients(np.arange(len(table.laser_x_m)))  # G per row inside the pass
+    return residual_at(vs, coef, table.nodes_m, table.inv_h_per_m, a, p, off, bool(with_offset))  # compiled
 
 
 def leverage(fit: PointLoadFit, table: GreenTable, with_offset: bool) -> np.ndarray:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .tables import element_of
+
 
 @njit(cache=True, nogil=True)
 def _block_sum(a, lo, n):
@@ -149,6 +151,29 @@ def residual_rows(vs, g, p, off, with_offset):
     for i in range(n):
         for j in range(n_l):
             f = p[i] * g[i, j]
+            if with_offset:
+                f = f + off[i]
+            out[i, j] = vs[i, j] - f
+    return out
+
+
+@njit(cache=True, nogil=True)
+def residual_at(vs, coef, nodes, inv_h, a, p, off, with_offset):
+    """:func:`residual_rows` with G at the positions ``a`` (n,) (m; not finite taken as 0)
+    evaluated per row from the cubics ``coef`` (n_el, 4, L) inside the pass (by Horner from the
+    top, as :func:`~ocs_workbench.kernels.tables.horner_rows`) rather than as an (n, L) input."""
+    n, n_l = vs.shape
+    n_c = coef.shape[1]
+    out = np.empty((n_l, n)).T
+    for i in range(n):
+        x = a[i] if np.isfinite(a[i]) else 0.0
+        e = element_of(nodes, x)
+        s = (x - nodes[e]) * inv_h[e]
+        for j in range(n_l):
+            g = coef[e, n_c - 1, j]
+            for d in range(n_c - 2, -1, -1):
+                g = g * s + coef[e, d, j]
+            f = p[i] * g
             if with_offset:
                 f = f + off[i]
             out[i, j] = vs[i, j] - f
