@@ -178,3 +178,20 @@ def test_free_rows_on_their_own_equal_the_scattered_ones():
             for a, b in zip(want.__dict__.values(), got.__dict__.values(), strict=True):
                 assert a.dtype == b.dtype
                 np.testing.assert_array_equal(a, b)
+
+
+def test_row_reductions_equal_numpy():
+    """The per-row reductions against numpy's (NaN, ±inf, odd row counts, 1 to 8 columns, any
+    layout, no rows)."""
+    from ocs_workbench.kernels.rowmask import all_finite_rows, any_rows
+
+    rng = np.random.default_rng(9)
+    for n, m in ((1001, 5), (7, 1), (333, 8), (0, 3)):
+        x = rng.normal(size=(n, m))
+        x[rng.random(x.shape) < 0.05] = np.nan
+        x[rng.random(x.shape) < 0.01] = np.inf
+        x[rng.random(x.shape) < 0.01] = -np.inf
+        for a in (x, np.asfortranarray(x), x[::2]):
+            np.testing.assert_array_equal(all_finite_rows(a), np.isfinite(a).all(axis=1))
+            mask = np.isnan(a)
+            np.testing.assert_array_equal(any_rows(mask), mask.any(axis=1))

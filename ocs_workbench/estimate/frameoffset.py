@@ -21,6 +21,7 @@ import dataclasses
 import numpy as np
 
 from ..kernels.robust import chunk_nanmedian
+from ..kernels.rowmask import all_finite_rows
 from .pointload import GreenTable, PointLoadFit, fit_point_load
 from .roll import line_error
 from .selfcheck import OFFSET_CHUNK_S, OFFSET_PERSIST_S, OFFSET_WINDOW_S, OffsetStretch, laser_offsets
@@ -79,7 +80,7 @@ def frame_offsets(
     sub = PointLoadFit(*(np.asarray(v)[::k] for v in dataclasses.astuple(fit)))
     b0, b1 = (np.repeat(b, k)[:n] for b in line_error(vs_m[::k], sub, table, (-half_m, half_m)))
     err = b0[:, None] + b1[:, None] * frame_x_m[None, :]  # (n, F): each frame laser's reading error
-    use = np.isfinite(err).all(axis=1)
+    use = all_finite_rows(err)
     if exclude is not None:
         use &= ~exclude
     offset, found = laser_offsets(-np.nan_to_num(err), np.zeros(err.shape), use, fs_hz)

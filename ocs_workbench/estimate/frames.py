@@ -23,6 +23,7 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError, ModelError
 from ..kernels.frame import frame_deflection, line_minus
+from ..kernels.rowmask import all_finite_rows
 from .modal import fill_rows
 from .pointload import PointLoadFit
 from .preprocess import LaserCleaner
@@ -181,7 +182,7 @@ class MeasuredFrame:
     def spring_bases(self, inputs: FrameInputs) -> SpringBases:
         fclean = inputs.clean(inputs.frame_range_m)
         line, frame_ok, v = frame_line(self.cfg, self.cfg.sensors.base_height_m + fclean.values, inputs.laser_height_m)
-        free = ~np.isfinite(fclean.values).all(axis=1)
+        free = ~all_finite_rows(fclean.values)
         return SpringBases(line, v, frame_ok, fclean.spike, free)
 
     def fit(self, solve: Solve, bases: SpringBases, laser_height_m: np.ndarray, roll_of: RollOf | None = None):

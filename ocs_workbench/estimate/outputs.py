@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..kernels.rowmask import all_finite_rows, any_rows
 from ..kernels.tables import abs_max_second_difference
 from ..model.fe import StripModel
 from ..model.tables import mode_shape_table, self_flexibility_table
@@ -121,7 +122,7 @@ def strip_acceleration_max(
     # motion is linear to a few µm over them, so they stay in (a hard spot under them is kept whole)
     missing = ~np.isfinite(y) | (clean.bridged & ~clean.multi[:, None]) | at_gap[:, None]
     y_fill = y.copy()
-    gaps = np.flatnonzero(missing.any(axis=1))  # the fitted shape is needed only there
+    gaps = np.flatnonzero(any_rows(missing))  # the fitted shape is needed only there
     if gaps.size:
         line_g = line[gaps]
         y_fit = (
@@ -134,7 +135,7 @@ def strip_acceleration_max(
         band = min(cfg.estimation.inertia_band_hz, 0.45 * fs_hz)
         y_fit[dilate(at_gap, margin_rows(fs_hz, band))[gaps]] = np.nan
         y_fill[gaps] = np.where(missing[gaps], y_fit, y[gaps])
-    finite = np.isfinite(y_fill).all(axis=1)
+    finite = all_finite_rows(y_fill)
     if not finite.all():
         y_fill = np.where(np.isfinite(y_fill), y_fill, fill_rows(y_fill, finite))
     a_band = min(cfg.detection.accel_band_hz, 0.45 * fs_hz)

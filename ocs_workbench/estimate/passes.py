@@ -12,6 +12,7 @@ import numpy as np
 
 from ..config import Config
 from ..errors import InputDataError
+from ..kernels.rowmask import any_rows
 from ..rows import time_gaps
 from .fallback import with_free_rows
 from .frames import FrameInputs, FreeFrame
@@ -103,7 +104,7 @@ def faults_removed(clean: CleanLasers, laser_range_m: np.ndarray, fs: float, che
 
 def touched_rows(clean: CleanLasers, fault: np.ndarray) -> np.ndarray:
     """Rows where preprocessing touched a strip laser (dropout, spike, bridge, interference, fault)."""
-    return (clean.dropout | clean.spike | clean.bridged | fault).any(axis=1) | clean.multi
+    return any_rows(clean.dropout | clean.spike | clean.bridged | fault) | clean.multi
 
 
 def fit_pass(inputs: FrameInputs, frame, parts, loads, fs: float, cfg: Config, name: str,

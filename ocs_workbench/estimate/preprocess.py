@@ -22,6 +22,7 @@ import numpy as np
 from ..config import Config
 from ..kernels.clean import bridge_gaps, crowded_rows, finite_copy, remove_samples, spike_residuals
 from ..kernels.faults import dilate_rows
+from ..kernels.rowmask import any_rows
 from ..rows import true_runs
 
 
@@ -143,7 +144,7 @@ def interference_rows(resid: np.ndarray, jumped: np.ndarray, crowded: np.ndarray
     n = len(crowded)
     multi = np.zeros(n, dtype=bool)
     starts, _ = true_runs(crowded)
-    any_jump = jumped.any(axis=1)
+    any_jump = any_rows(jumped)
 
     def same(i: int, ref: int) -> bool:  # row i repeats row ref's jump (lasers, sign, ≥ half its size)
         if i >= n or not np.array_equal(jumped[i], jumped[ref]):

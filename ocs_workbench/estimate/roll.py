@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels.roll import load_and_line_rows
+from ..kernels.rowmask import all_finite_rows
 from .pointload import GreenTable, PointLoadFit
 
 __all__ = ["ROLL_SMOOTH_S", "line_error", "roll_identifiable", "roll_slope"]
@@ -82,7 +83,7 @@ def roll_slope(
     """
     n, n_l = vs_m.shape
     x = table.laser_x_m
-    use = np.isfinite(vs_m).all(axis=1) & (fit.force_N > ROLL_MIN_FORCE_N) & (n_l >= 5)
+    use = all_finite_rows(vs_m) & (fit.force_N > ROLL_MIN_FORCE_N) & (n_l >= 5)
     slope = np.zeros(n)
     weight = np.zeros(n)
     rows = np.flatnonzero(use)
@@ -169,7 +170,7 @@ def line_error(
     n, n_l = vs_m.shape
     x = table.laser_x_m
     b0, b1 = np.full(n, np.nan), np.full(n, np.nan)
-    use = np.isfinite(vs_m).all(axis=1) & (np.nan_to_num(fit.force_N) > ROLL_MIN_FORCE_N) & (n_l >= 5)
+    use = all_finite_rows(vs_m) & (np.nan_to_num(fit.force_N) > ROLL_MIN_FORCE_N) & (n_l >= 5)
     use &= np.isfinite(fit.position_m)
     rows = np.flatnonzero(use)
     if not rows.size:

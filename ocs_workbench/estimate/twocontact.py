@@ -38,6 +38,7 @@ import numpy as np
 
 from ..config import Config
 from ..kernels.robust import running_median_nearest
+from ..kernels.rowmask import all_finite_rows
 from ..rows import true_runs
 from .filters import lowpass, margin_rows
 from .modal import fill_rows
@@ -254,7 +255,7 @@ def analyse_two_contacts(
     mode = two_contact_mode(n_l, with_offset)
     est = cfg.estimation
     band = min(est.stats_band_hz, 0.45 * fs_hz)
-    ok = np.isfinite(vs_m).all(axis=1)
+    ok = all_finite_rows(vs_m)
     if mode == "off" or ok.sum() < 8:
         return TwoContact.none(n, mode)
     step = max(1, int(fs_hz / (10 * band)))

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kernels.linsolve import solve_rows
+from ..kernels.rowmask import all_finite_rows
 from ..kernels.twoload import two_load_grid_rows
 from .pointload import GreenTable
 
@@ -82,7 +83,7 @@ def fit_two_loads(
     (the forces stay ≥ 0, the positions in ``a_range_m`` and ordered)."""
     m = len(v_m)
     out = [np.full(m, np.nan) for _ in range(5)]
-    rows = np.flatnonzero(np.isfinite(v_m).all(axis=1))
+    rows = np.flatnonzero(all_finite_rows(v_m))
     if not rows.size:
         return TwoLoadFit(*out)
     v = v_m[rows]
