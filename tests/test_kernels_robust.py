@@ -185,3 +185,22 @@ def test_line_normal_equations_equal_numpy(default_config):
     step = np.linalg.solve(s, b[..., None])[..., 0] / d_k
     for k in range(4):  # each unknown to 1e-9 of its own scale
         np.testing.assert_allclose(step[:, k], step_ref[:, k], rtol=1e-9, atol=1e-9 * np.abs(step_ref[:, k]).max())
+
+
+def test_column_mad_and_white_noise_equal_numpy():
+    """The roll's and the two-contact check's noise from the exact medians equal numpy's
+    nanmedian/median formulation (odd and even row counts, ties, 1 to 8 lasers)."""
+    import math
+
+    from ocs_workbench.estimate.twocontact import white_noise_m
+
+    rng = np.random.default_rng(10)
+    for n, m in ((600, 5), (1001, 1), (4000, 8), (777, 3)):
+        d2 = np.round(rng.normal(0, 1e-6, (n, m)), 9)
+        want = np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0)
+        np.testing.assert_array_equal([median_and_mad(d2[:, j])[1] for j in range(m)], want)
+        v = rng.normal(0, 1e-3, (n, m))
+        v[rng.random(v.shape) < 0.05] = np.nan
+        d = v[2:] - 2 * v[1:-1] + v[:-2]
+        sig = [1.4826 * np.median(np.abs(c[np.isfinite(c)])) / math.sqrt(6.0) for c in d.T]
+        assert white_noise_m(v) == float(np.sqrt(np.mean(np.square(sig))))

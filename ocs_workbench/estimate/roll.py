@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kernels.robust import median_and_mad
 from ..kernels.roll import load_and_line_rows
 from ..kernels.rowmask import all_finite_rows
 from .pointload import GreenTable, PointLoadFit
@@ -42,6 +43,9 @@ ROLL_PASSES = 2
 def _noise_m(v: np.ndarray) -> np.ndarray:
     """Robust noise σ per laser (L,), m: 1.4826·MAD of the second difference / √6."""
     d2 = np.diff(v, 2, axis=0)
+    if d2.shape[0] >= 600 and np.isfinite(d2).all():  # numpy's nanmedian is then np.median per column:
+        mad = np.array([median_and_mad(d2[:, j])[1] for j in range(d2.shape[1])])  # the same, exactly
+        return 1.4826 * mad / np.sqrt(6.0)
     return 1.4826 * np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0) / np.sqrt(6.0)
 
 

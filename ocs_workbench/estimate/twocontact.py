@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
-from ..kernels.robust import running_median_nearest
+from ..kernels.robust import median_in_place, running_median_nearest
 from ..kernels.rowmask import all_finite_rows
 from ..rows import true_runs
 from .filters import lowpass, margin_rows
@@ -133,7 +133,7 @@ def white_noise_m(deflection_m: np.ndarray, max_rows: int = 100_000) -> float:
     for j in range(d2.shape[1]):
         col = d2[:, j][np.isfinite(d2[:, j])]
         if col.size > 16:
-            sig.append(1.4826 * np.median(np.abs(col)) / math.sqrt(6.0))
+            sig.append(1.4826 * median_in_place(np.abs(col)) / math.sqrt(6.0))  # np.median's, exactly
     return float(np.sqrt(np.mean(np.square(sig)))) if sig else float("nan")
 
 
