@@ -204,3 +204,24 @@ def test_column_mad_and_white_noise_equal_numpy():
         d = v[2:] - 2 * v[1:-1] + v[:-2]
         sig = [1.4826 * np.median(np.abs(c[np.isfinite(c)])) / math.sqrt(6.0) for c in d.T]
         assert white_noise_m(v) == float(np.sqrt(np.mean(np.square(sig))))
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_leverage_equals_generic_on_dirty_rows(with_offset):
+    """The leverage kernel (2×2 inverse unrolled, 3×3 generic) equals the generic formulation bit
+    for bit on rows with NaN, infinite, zero and huge or tiny G, dG/da and P (pivoting both ways)."""
+    from selfcheck_reference import leverage_generic
+
+    rng = np.random.default_rng(11)
+    for n, n_l in ((2001, 5), (31, 3), (501, 8)):
+        g = rng.normal(0, 1, (n, n_l)) * 10.0 ** rng.integers(-8, 3, (n, 1))
+        dg = rng.normal(0, 1, (n, n_l)) * 10.0 ** rng.integers(-8, 3, (n, 1))
+        g[::13] = 0.0
+        dg[::17] = g[::17] * 3.0  # collinear columns: a singular normal matrix but for the ridge
+        g[rng.random(g.shape) < 0.01] = np.nan
+        dg[rng.random(dg.shape) < 0.01] = np.inf
+        p = rng.uniform(0, 200, n)
+        p[::7] = 0.0
+        p[rng.random(n) < 0.01] = np.nan
+        got = leverage_rows(g, dg, p, with_offset, 1e-9)
+        np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))

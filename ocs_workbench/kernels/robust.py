@@ -46,6 +46,27 @@ def _invert(a, inv):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _invert2(m00, m01, m10, m11):
+    """:func:`_invert` of [[m00, m01], [m10, m11]] unrolled, the same operations in the same
+    order (pivot, scale, eliminate per column); returns (i00, i01, i10, i11)."""
+    i00, i01, i10, i11 = 1.0, 0.0, 0.0, 1.0
+    if abs(m10) > abs(m00):
+        m00, m01, m10, m11 = m10, m11, m00, m01
+        i00, i01, i10, i11 = i10, i11, i00, i01
+    d = m00
+    m00, m01, i00, i01 = m00 / d, m01 / d, i00 / d, i01 / d
+    f = m10
+    if f != 0.0:
+        m10, m11, i10, i11 = m10 - f * m00, m11 - f * m01, i10 - f * i00, i11 - f * i01
+    d = m11
+    m10, m11, i10, i11 = m10 / d, m11 / d, i10 / d, i11 / d
+    f = m01
+    if f != 0.0:
+        i00, i01 = i00 - f * i10, i01 - f * i11
+    return i00, i01, i10, i11
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
     """One row of :func:`leverage_rows`: ``out`` (L,) from G ``g`` and dG/da ``dg`` (L,) and the
     force ``p``; ``j0``, ``j1`` (L,), ``jtj``, ``inv`` (k, k) scratch."""
@@ -75,6 +96,14 @@ def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
         t02 += j0[j] * c2
         t12 += j1[j] * c2
         t22 += c2 * c2
+    if not with_offset:  # the 2×2 inverse in registers: _invert's operations, unrolled
+        i00, i01, i10, i11 = _invert2(t00 + ridge, t01 + 0.0, t01 + 0.0, t11 + ridge)
+        for j in range(n_l):
+            a0, a1 = j0[j], j1[j]
+            u0 = (0.0 + a0 * i00) + a1 * i10
+            u1 = (0.0 + a0 * i01) + a1 * i11
+            out[j] = (0.0 + u0 * a0) + u1 * a1
+        return
     jtj[0, 0], jtj[1, 1] = t00 + ridge, t11 + ridge
     jtj[0, 1] = jtj[1, 0] = t01 + 0.0
     if with_offset:
