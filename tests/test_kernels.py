@@ -261,7 +261,7 @@ def reference_final_fit(v, g, with_offset):
 @pytest.mark.parametrize("with_offset", [False, True])
 @pytest.mark.parametrize("cols", [[0, 1, 2, 3, 4], [0, 2, 3, 4], [1, 2, 3]])
 def test_point_load_kernels_equal_numpy(model_and_x, with_offset, cols):
-    from ocs_workbench.kernels.pointload import final_fit_rows, gauss_newton_rows, grid_start_rows
+    from ocs_workbench.kernels.pointload import final_fit_at, final_fit_rows, gauss_newton_rows, grid_start_rows
 
     model, x = model_and_x
     table = GreenTable(model, x)
@@ -294,6 +294,13 @@ def test_point_load_kernels_equal_numpy(model_and_x, with_offset, cols):
         floor = 20 * np.sqrt(np.finfo(float).eps * (v * v).sum(axis=1).max())
         atol = floor if name == "residual" else 1e-12 * np.abs(r).max()
         np.testing.assert_allclose(k, r, rtol=1e-9, atol=atol, err_msg=name)
+    a_dirty = got[0].copy()
+    a_dirty[::97] = np.nan  # (not given by the fit, but held to horner_rows's NaN all the same)
+    a_dirty[1::97] = 2.0  # beyond the strip: the end elements' cubics
+    at = final_fit_at(v, table.coefficients(cols), table.nodes_m, table.inv_h_per_m, a_dirty, with_offset)
+    want = final_fit_rows(v, np.ascontiguousarray(table(a_dirty)[:, cols]), with_offset)
+    for k, r in zip(at, want, strict=True):  # G per row inside the pass: bit for bit
+        np.testing.assert_array_equal(k, r)
 
 
 def test_table_kernels_equal_numpy(model_and_x):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kernels.pointload import final_fit_rows, gauss_newton_rows, green_and_slope_rows, grid_start_rows
+from ..kernels.pointload import final_fit_at, final_fit_rows, gauss_newton_rows, green_and_slope_rows, grid_start_rows
 from ..kernels.tables import horner_rows
 from ..model.fe import StripModel
 from .patterns import pattern_groups
@@ -236,11 +236,13 @@ def _fit_group(v, table, cols, grid, with_offset, a_range_m, n_iter, start):
     else:
         a, p = _grid_start(v, table, cols, grid, with_offset)
         a, p, _, _ = _gauss_newton(v, table, cols, a, p, with_offset, h, a_range_m, n_iter)
-    if g is None or with_offset:  # the offset needs the uncentred G: evaluate it exactly
-        g = table(a)
-        if len(cols) != len(table.laser_x_m):
-            g = g[:, cols]
-    p1, off, res = final_fit_rows(np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(g), bool(with_offset))
+    v = np.ascontiguousarray(v, dtype=float)
+    if g is None or with_offset:  # the offset needs the uncentred G: evaluated exactly, per row in the pass
+        a = np.ascontiguousarray(a, dtype=float)
+        coef = table.coefficients(cols)
+        p1, off, res = final_fit_at(v, coef, table.nodes_m, table.inv_h_per_m, a, bool(with_offset))
+    else:
+        p1, off, res = final_fit_rows(v, np.ascontiguousarray(g), bool(with_offset))
     return p1, a, off, res
 
 

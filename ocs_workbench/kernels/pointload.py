@@ -202,6 +202,32 @@ def green_and_slope_rows(coef, nodes, inv_h, a):
     return g, dg
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _final_row(v, g, with_offset, vc, gc):
+    """(P, β, RMS misfit) of one row: ``v``, ``g`` (L,) the deflection and G; ``vc``, ``gc`` scratch."""
+    n_l = v.shape[0]
+    for j in range(n_l):
+        vc[j] = v[j]
+        gc[j] = g[j]
+    if with_offset:
+        _centre(vc)
+        _centre(gc)
+    gv = gg = vv = 0.0
+    for j in range(n_l):
+        gv += gc[j] * vc[j]
+        gg += gc[j] * gc[j]
+        vv += vc[j] * vc[j]
+    gv = max(gv, 0.0)
+    p = gv / gg
+    off = 0.0
+    if with_offset:
+        s = 0.0
+        for j in range(n_l):
+            s += v[j] - p * g[j]
+        off = s / n_l
+    return p, off, np.sqrt(max(vv - gv * p, 0.0) / n_l)
+
+
 @njit(cache=True, nogil=True)
 def final_fit_rows(v, g, with_offset):
     """P, offset β and RMS misfit per row for G ``g`` (m, L) at the fitted positions.
@@ -216,24 +242,30 @@ def final_fit_rows(v, g, with_offset):
     vc = np.empty(n_l)
     gc = np.empty(n_l)
     for i in range(m):
+        p_out[i], off_out[i], res_out[i] = _final_row(v[i], g[i], with_offset, vc, gc)
+    return p_out, off_out, res_out
+
+
+@njit(cache=True, nogil=True)
+def final_fit_at(v, coef, nodes, inv_h, a, with_offset):
+    """:func:`final_fit_rows` with G at the positions ``a`` (m,) evaluated per row from the
+    cubics ``coef`` (n_el, 4, L) of the rows' lasers (by Horner from the top, as
+    :func:`~ocs_workbench.kernels.tables.horner_rows`) instead of an (m, L) input."""
+    m, n_l = v.shape
+    n_c = coef.shape[1]
+    p_out = np.empty(m)
+    off_out = np.zeros(m)
+    res_out = np.empty(m)
+    vc = np.empty(n_l)
+    gc = np.empty(n_l)
+    g = np.empty(n_l)
+    for i in range(m):
+        e = element_of(nodes, a[i])
+        s = (a[i] - nodes[e]) * inv_h[e]
         for j in range(n_l):
-            vc[j] = v[i, j]
-            gc[j] = g[i, j]
-        if with_offset:
-            _centre(vc)
-            _centre(gc)
-        gv = gg = vv = 0.0
-        for j in range(n_l):
-            gv += gc[j] * vc[j]
-            gg += gc[j] * gc[j]
-            vv += vc[j] * vc[j]
-        gv = max(gv, 0.0)
-        p = gv / gg
-        p_out[i] = p
-        if with_offset:
-            s = 0.0
-            for j in range(n_l):
-                s += v[i, j] - p * g[i, j]
-            off_out[i] = s / n_l
-        res_out[i] = np.sqrt(max(vv - gv * p, 0.0) / n_l)
+            acc = coef[e, n_c - 1, j]
+            for d in range(n_c - 2, -1, -1):
+                acc = acc * s + coef[e, d, j]
+            g[j] = acc
+        p_out[i], off_out[i], res_out[i] = _final_row(v[i], g, with_offset, vc, gc)
     return p_out, off_out, res_out
