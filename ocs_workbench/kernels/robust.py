@@ -4,8 +4,9 @@ medians over chunks ignoring NaN, and the lasers' robust noise, each one pass wi
 
 Medians are exact (the middle value, or the mean of the two middle values), so they equal numpy's
 (the long ones are left to numpy's introselect: numba's median is several times slower on them);
-the leverage inverts a 2×2 or 3×3 matrix by Gauss–Jordan elimination with partial pivoting, equal
-to LAPACK's inverse to rounding (tests/test_kernels_robust.py).
+the leverage inverts a 2×2 or 3×3 matrix by Gauss–Jordan elimination with partial pivoting,
+unrolled in registers (bit-equal to the generic loops, tests/selfcheck_reference.py), equal to
+LAPACK's inverse to rounding (tests/test_kernels_robust.py).
 """
 
 from __future__ import annotations
@@ -16,38 +17,10 @@ from numba import njit
 from .pointload import green_and_slope_at
 
 
-@njit(cache=True, nogil=True)
-def _invert(a, inv):
-    """``inv`` = a⁻¹ for a small square ``a`` (k, k), destroyed (Gauss–Jordan, partial pivoting)."""
-    k = a.shape[0]
-    for r in range(k):
-        for c in range(k):
-            inv[r, c] = 1.0 if r == c else 0.0
-    for c in range(k):
-        piv = c
-        for r in range(c + 1, k):
-            if abs(a[r, c]) > abs(a[piv, c]):
-                piv = r
-        if piv != c:
-            for t in range(k):
-                a[c, t], a[piv, t] = a[piv, t], a[c, t]
-                inv[c, t], inv[piv, t] = inv[piv, t], inv[c, t]
-        d = a[c, c]
-        for t in range(k):
-            a[c, t] /= d
-            inv[c, t] /= d
-        for r in range(k):
-            if r != c:
-                f = a[r, c]
-                if f != 0.0:
-                    for t in range(k):
-                        a[r, t] -= f * a[c, t]
-                        inv[r, t] -= f * inv[c, t]
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _invert2(m00, m01, m10, m11):
-    """:func:`_invert` of [[m00, m01], [m10, m11]] unrolled, the same operations in the same
+    """The inverse of [[m00, m01], [m10, m11]] by Gauss–Jordan elimination with partial pivoting
+    (tests/selfcheck_reference.py ``invert_small``), unrolled, the same operations in the same
     order (pivot, scale, eliminate per column); returns (i00, i01, i10, i11)."""
     i00, i01, i10, i11 = 1.0, 0.0, 0.0, 1.0
     if abs(m10) > abs(m00):
@@ -67,9 +40,54 @@ def _invert2(m00, m01, m10, m11):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
+def _scaled(r, d):
+    return (r[0] / d, r[1] / d, r[2] / d, r[3] / d, r[4] / d, r[5] / d)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _eliminated(r, f, q):
+    return (r[0] - f * q[0], r[1] - f * q[1], r[2] - f * q[2], r[3] - f * q[3], r[4] - f * q[4], r[5] - f * q[5])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _invert3(r0, r1, r2):
+    """The inverse of a 3×3 matrix as :func:`_invert2`, unrolled on its rows held with the inverse's, (a_r0, a_r1,
+    a_r2, inv_r0, inv_r1, inv_r2) each, the same operations in the same order (pivot, swap,
+    scale, eliminate per column); returns the inverse's rows (3-tuples)."""
+    # column 0
+    if abs(r1[0]) > abs(r0[0]):
+        if abs(r2[0]) > abs(r1[0]):
+            r0, r2 = r2, r0
+        else:
+            r0, r1 = r1, r0
+    elif abs(r2[0]) > abs(r0[0]):
+        r0, r2 = r2, r0
+    r0 = _scaled(r0, r0[0])
+    if r1[0] != 0.0:
+        r1 = _eliminated(r1, r1[0], r0)
+    if r2[0] != 0.0:
+        r2 = _eliminated(r2, r2[0], r0)
+    # column 1
+    if abs(r2[1]) > abs(r1[1]):
+        r1, r2 = r2, r1
+    r1 = _scaled(r1, r1[1])
+    if r0[1] != 0.0:
+        r0 = _eliminated(r0, r0[1], r1)
+    if r2[1] != 0.0:
+        r2 = _eliminated(r2, r2[1], r1)
+    # column 2
+    r2 = _scaled(r2, r2[2])
+    if r0[2] != 0.0:
+        r0 = _eliminated(r0, r0[2], r2)
+    if r1[2] != 0.0:
+        r1 = _eliminated(r1, r1[2], r2)
+    return (r0[3], r0[4], r0[5]), (r1[3], r1[4], r1[5]), (r2[3], r2[4], r2[5])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, out):
     """One row of :func:`leverage_rows`: ``out`` (L,) from G ``g`` and dG/da ``dg`` (L,) and the
-    force ``p``; ``j0``, ``j1`` (L,), ``jtj``, ``inv`` (k, k) scratch."""
+    force ``p``; ``j0``, ``j1`` (L,) scratch."""
     n_l = g.shape[0]
     s0 = 0.0
     s1 = 0.0
@@ -96,7 +114,7 @@ def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
         t02 += j0[j] * c2
         t12 += j1[j] * c2
         t22 += c2 * c2
-    if not with_offset:  # the 2×2 inverse in registers: _invert's operations, unrolled
+    if not with_offset:  # the 2×2 inverse in registers (:func:`_invert2`)
         i00, i01, i10, i11 = _invert2(t00 + ridge, t01 + 0.0, t01 + 0.0, t11 + ridge)
         for j in range(n_l):
             a0, a1 = j0[j], j1[j]
@@ -104,24 +122,15 @@ def _leverage_row(g, dg, p, with_offset, ridge, j0, j1, jtj, inv, out):
             u1 = (0.0 + a0 * i01) + a1 * i11
             out[j] = (0.0 + u0 * a0) + u1 * a1
         return
-    jtj[0, 0], jtj[1, 1] = t00 + ridge, t11 + ridge
-    jtj[0, 1] = jtj[1, 0] = t01 + 0.0
-    if with_offset:
-        jtj[0, 2] = jtj[2, 0] = t02 + 0.0
-        jtj[1, 2] = jtj[2, 1] = t12 + 0.0
-        jtj[2, 2] = t22 + ridge
-    _invert(jtj, inv)
+    m01, m02, m12 = t01 + 0.0, t02 + 0.0, t12 + 0.0  # the 3×3 inverse in registers, unrolled likewise
+    v0, v1, v2 = _invert3((t00 + ridge, m01, m02, 1.0, 0.0, 0.0), (m01, t11 + ridge, m12, 0.0, 1.0, 0.0),
+                          (m02, m12, t22 + ridge, 0.0, 0.0, 1.0))  # fmt: skip
     for j in range(n_l):
         a0, a1 = j0[j], j1[j]
-        if with_offset:
-            u0 = ((0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]) + c2 * inv[2, 0]
-            u1 = ((0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]) + c2 * inv[2, 1]
-            u2 = ((0.0 + a0 * inv[0, 2]) + a1 * inv[1, 2]) + c2 * inv[2, 2]
-            out[j] = ((0.0 + u0 * a0) + u1 * a1) + u2 * c2
-        else:
-            u0 = (0.0 + a0 * inv[0, 0]) + a1 * inv[1, 0]
-            u1 = (0.0 + a0 * inv[0, 1]) + a1 * inv[1, 1]
-            out[j] = (0.0 + u0 * a0) + u1 * a1
+        u0 = ((0.0 + a0 * v0[0]) + a1 * v1[0]) + c2 * v2[0]
+        u1 = ((0.0 + a0 * v0[1]) + a1 * v1[1]) + c2 * v2[1]
+        u2 = ((0.0 + a0 * v0[2]) + a1 * v1[2]) + c2 * v2[2]
+        out[j] = ((0.0 + u0 * a0) + u1 * a1) + u2 * c2
 
 
 @njit(cache=True, nogil=True)
@@ -144,14 +153,11 @@ def leverage_rows(g, dg, p, with_offset, ridge):
     to it bit for bit (tests/test_kernels_robust.py), in fewer passes.
     """
     n, n_l = g.shape
-    k = 3 if with_offset else 2
     out = np.empty((n, n_l))
     j0 = np.empty(n_l)
     j1 = np.empty(n_l)
-    jtj = np.empty((k, k))
-    inv = np.empty((k, k))
     for i in range(n):
-        _leverage_row(g[i], dg[i], p[i], with_offset, ridge, j0, j1, jtj, inv, out[i])
+        _leverage_row(g[i], dg[i], p[i], with_offset, ridge, j0, j1, out[i])
     return out
 
 
@@ -162,14 +168,11 @@ def leverage_at(coef, nodes, inv_h, a, p, with_offset, ridge):
     :func:`~ocs_workbench.kernels.pointload.green_and_slope_rows`) rather than as (n, L) inputs."""
     n = a.shape[0]
     n_l = coef.shape[2]
-    k = 3 if with_offset else 2
     out = np.empty((n, n_l))
     g = np.empty(n_l)
     dg = np.empty(n_l)
     j0 = np.empty(n_l)
     j1 = np.empty(n_l)
-    jtj = np.empty((k, k))
-    inv = np.empty((k, k))
     for i in range(n):
         ai = a[i] if np.isfinite(a[i]) else 0.0
         pi = p[i]
@@ -178,7 +181,7 @@ def leverage_at(coef, nodes, inv_h, a, p, with_offset, ridge):
         elif np.isinf(pi):
             pi = 1.7976931348623157e308 if pi > 0 else -1.7976931348623157e308
         green_and_slope_at(coef, nodes, inv_h, ai, g, dg)
-        _leverage_row(g, dg, pi, with_offset, ridge, j0, j1, jtj, inv, out[i])
+        _leverage_row(g, dg, pi, with_offset, ridge, j0, j1, out[i])
     return out
 
 
