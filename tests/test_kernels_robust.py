@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocs_workbench.estimate.pointload import GreenTable
+from ocs_workbench.estimate.pointload import GreenTable, PointLoadFit
 from ocs_workbench.estimate.selfcheck import laser_noise
 from ocs_workbench.kernels.robust import (
     chunk_nanmedian,
+    leverage_at,
     leverage_rows,
     median_and_mad,
     median_finite,
@@ -67,6 +68,34 @@ def test_leverage_equals_numpy(default_config, with_offset):
     from selfcheck_reference import leverage_generic
 
     np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))  # bit for bit
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+@pytest.mark.parametrize("laser_x", [None, (-0.5, -0.1, 0.3), (-0.48, -0.35, -0.2, 0.0, 0.1, 0.25, 0.4, 0.47)])
+def test_leverage_at_equals_leverage_rows(default_config, with_offset, laser_x):
+    """The fused leverage (G and dG/da per row inside the pass) equals the leverage on the whole
+    run's G and dG/da, as the self-check computed it, bit for bit: positions NaN, infinite and
+    beyond the strip, forces NaN, infinite and 0, odd row counts, any number of lasers."""
+    from ocs_workbench.estimate.selfcheck import leverage
+
+    model = build_model(default_config)
+    table = GreenTable(model, default_config.sensors.laser_x_m if laser_x is None else laser_x)
+    rng = np.random.default_rng(7)
+    n = 4001
+    a = rng.uniform(-1.0, 1.0, n)
+    a[rng.random(n) < 0.03] = np.nan
+    a[5], a[6] = np.inf, -np.inf
+    p = rng.uniform(0, 200, n)
+    p[rng.random(n) < 0.03] = np.nan
+    p[::11] = 0.0
+    p[7], p[8] = np.inf, -np.inf
+    g, dg = table.with_slope(np.where(np.isfinite(a), a, 0.0))
+    want = leverage_rows(g, dg, np.nan_to_num(p), with_offset, 1e-9)
+    coef = table.coefficients(np.arange(len(table.laser_x_m)))
+    got = leverage_at(coef, table.nodes_m, table.inv_h_per_m, a, p, with_offset, 1e-9)
+    np.testing.assert_array_equal(got, want)
+    fit = PointLoadFit(p, a, np.zeros(n), np.zeros(n), np.full(n, 3))
+    np.testing.assert_array_equal(leverage(fit, table, with_offset), want)
 
 
 def test_chunk_median_equals_numpy():
@@ -156,3 +185,43 @@ def test_line_normal_equations_equal_numpy(default_config):
     step = np.linalg.solve(s, b[..., None])[..., 0] / d_k
     for k in range(4):  # each unknown to 1e-9 of its own scale
         np.testing.assert_allclose(step[:, k], step_ref[:, k], rtol=1e-9, atol=1e-9 * np.abs(step_ref[:, k]).max())
+
+
+def test_column_mad_and_white_noise_equal_numpy():
+    """The roll's and the two-contact check's noise from the exact medians equal numpy's
+    nanmedian/median formulation (odd and even row counts, ties, 1 to 8 lasers)."""
+    import math
+
+    from ocs_workbench.estimate.twocontact import white_noise_m
+
+    rng = np.random.default_rng(10)
+    for n, m in ((600, 5), (1001, 1), (4000, 8), (777, 3)):
+        d2 = np.round(rng.normal(0, 1e-6, (n, m)), 9)
+        want = np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0)
+        np.testing.assert_array_equal([median_and_mad(d2[:, j])[1] for j in range(m)], want)
+        v = rng.normal(0, 1e-3, (n, m))
+        v[rng.random(v.shape) < 0.05] = np.nan
+        d = v[2:] - 2 * v[1:-1] + v[:-2]
+        sig = [1.4826 * np.median(np.abs(c[np.isfinite(c)])) / math.sqrt(6.0) for c in d.T]
+        assert white_noise_m(v) == float(np.sqrt(np.mean(np.square(sig))))
+
+
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_leverage_equals_generic_on_dirty_rows(with_offset):
+    """The leverage kernel (2×2 inverse unrolled, 3×3 generic) equals the generic formulation bit
+    for bit on rows with NaN, infinite, zero and huge or tiny G, dG/da and P (pivoting both ways)."""
+    from selfcheck_reference import leverage_generic
+
+    rng = np.random.default_rng(11)
+    for n, n_l in ((2001, 5), (31, 3), (501, 8)):
+        g = rng.normal(0, 1, (n, n_l)) * 10.0 ** rng.integers(-8, 3, (n, 1))
+        dg = rng.normal(0, 1, (n, n_l)) * 10.0 ** rng.integers(-8, 3, (n, 1))
+        g[::13] = 0.0
+        dg[::17] = g[::17] * 3.0  # collinear columns: a singular normal matrix but for the ridge
+        g[rng.random(g.shape) < 0.01] = np.nan
+        dg[rng.random(dg.shape) < 0.01] = np.inf
+        p = rng.uniform(0, 200, n)
+        p[::7] = 0.0
+        p[rng.random(n) < 0.01] = np.nan
+        got = leverage_rows(g, dg, p, with_offset, 1e-9)
+        np.testing.assert_array_equal(got, leverage_generic(g, dg, p, with_offset, 1e-9))

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kernels.robust import median_and_mad
 from ..kernels.roll import load_and_line_rows
+from ..kernels.rowmask import all_finite_rows
 from .pointload import GreenTable, PointLoadFit
 
 __all__ = ["ROLL_SMOOTH_S", "line_error", "roll_identifiable", "roll_slope"]
@@ -41,6 +43,9 @@ ROLL_PASSES = 2
 def _noise_m(v: np.ndarray) -> np.ndarray:
     """Robust noise σ per laser (L,), m: 1.4826·MAD of the second difference / √6."""
     d2 = np.diff(v, 2, axis=0)
+    if d2.shape[0] >= 600 and np.isfinite(d2).all():  # numpy's nanmedian is then np.median per column:
+        mad = np.array([median_and_mad(d2[:, j])[1] for j in range(d2.shape[1])])  # the same, exactly
+        return 1.4826 * mad / np.sqrt(6.0)
     return 1.4826 * np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0) / np.sqrt(6.0)
 
 
@@ -82,7 +87,7 @@ def roll_slope(
     """
     n, n_l = vs_m.shape
     x = table.laser_x_m
-    use = np.isfinite(vs_m).all(axis=1) & (fit.force_N > ROLL_MIN_FORCE_N) & (n_l >= 5)
+    use = all_finite_rows(vs_m) & (fit.force_N > ROLL_MIN_FORCE_N) & (n_l >= 5)
     slope = np.zeros(n)
     weight = np.zeros(n)
     rows = np.flatnonzero(use)
@@ -169,7 +174,7 @@ def line_error(
     n, n_l = vs_m.shape
     x = table.laser_x_m
     b0, b1 = np.full(n, np.nan), np.full(n, np.nan)
-    use = np.isfinite(vs_m).all(axis=1) & (np.nan_to_num(fit.force_N) > ROLL_MIN_FORCE_N) & (n_l >= 5)
+    use = all_finite_rows(vs_m) & (np.nan_to_num(fit.force_N) > ROLL_MIN_FORCE_N) & (n_l >= 5)
     use &= np.isfinite(fit.position_m)
     rows = np.flatnonzero(use)
     if not rows.size:
