@@ -270,11 +270,11 @@ def running_median_finite(x, size):
 
 
 @njit(cache=True, nogil=True)
-def fill_linear(col):
-    """``np.interp(arange(n), finite rows, their values)`` of a 1-D ``col`` (n,): NaN filled
-    linearly between the finite neighbours, the ends held; None-free: all NaN stays all NaN."""
+def fill_linear_into(col, out, empty_value):
+    """``np.interp(arange(n), finite rows, their values)`` of a 1-D ``col`` (n,) into ``out``
+    (n,): NaN filled linearly between the finite neighbours, the ends held; all NaN:
+    ``empty_value`` everywhere."""
     n = col.shape[0]
-    out = np.empty(n)
     prev = -1
     for i in range(n):
         v = col[i]
@@ -291,10 +291,17 @@ def fill_linear(col):
         out[i] = v
         prev = i
     if prev < 0:
-        out[:] = np.nan
+        out[:] = empty_value
     else:
         for t in range(prev + 1, n):
             out[t] = col[prev]
+
+
+@njit(cache=True, nogil=True)
+def fill_linear(col):
+    """:func:`fill_linear_into` of ``col`` (n,) into a new array; all NaN stays all NaN."""
+    out = np.empty(col.shape[0])
+    fill_linear_into(col, out, np.nan)
     return out
 
 

@@ -12,34 +12,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .checks import median_of
+from .checks import fill_linear_into, median_of
 
 
 @njit(cache=True, nogil=True)
 def _fill_column(x, j, out):
     """Column ``j`` of ``x`` (n, k) into ``out`` (n,), NaN filled by linear interpolation between
     the finite neighbours, the ends held (``np.interp``); all NaN: zeros."""
-    n = x.shape[0]
-    prev = -1
-    for i in range(n):
-        v = x[i, j]
-        if not np.isfinite(v):
-            continue
-        if prev < 0:
-            for t in range(i):
-                out[t] = v
-        elif i - prev > 1:
-            f0 = x[prev, j]
-            slope = (v - f0) / (i - prev)
-            for t in range(prev + 1, i):
-                out[t] = slope * (t - prev) + f0
-        out[i] = v
-        prev = i
-    if prev < 0:
-        out[:] = 0.0
-    else:
-        for t in range(prev + 1, n):
-            out[t] = x[prev, j]
+    fill_linear_into(x[:, j], out, 0.0)
 
 
 @njit(cache=True, nogil=True)
