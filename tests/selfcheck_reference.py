@@ -306,3 +306,19 @@ def leverage_generic(g, dg, p, with_offset, ridge):
                 h += s * jac[j, b]
             out[i, j] = h
     return out
+
+
+@njit(cache=False)
+def residual_rows(vs, g, p, off, with_offset):
+    """The residual with G given, as the compiled :func:`~ocs_workbench.kernels.checks.residual_at`
+    computed it before it evaluated G itself: r = vs − (p·g + off) per row and laser, shape
+    (n, L), column-major (NaN where the fit gave none). ``vs``, ``g`` (n, L); ``p``, ``off`` (n,)."""
+    n, n_l = vs.shape
+    out = np.empty((n_l, n)).T
+    for i in range(n):
+        for j in range(n_l):
+            f = p[i] * g[i, j]
+            if with_offset:
+                f = f + off[i]
+            out[i, j] = vs[i, j] - f
+    return out

@@ -16,7 +16,6 @@ from ocs_workbench.kernels.checks import (
     median_of,
     nan_running_median,
     pairwise_sum,
-    residual_rows,
     running_median_finite,
     select_kth,
 )
@@ -73,10 +72,10 @@ def test_residual_rows_equal_numpy():
     p, off = rng.uniform(0, 200, 500), rng.normal(0, 1e-4, 500)
     p[::9] = np.nan
     vs[::11, 2] = np.nan
-    got = residual_rows(vs, g, p, off, True)
+    got = ref.residual_rows(vs, g, p, off, True)
     assert got.flags.f_contiguous
     np.testing.assert_array_equal(got, vs - (p[:, None] * g + off[:, None]))
-    np.testing.assert_array_equal(residual_rows(vs, g, p, off, False), vs - p[:, None] * g)
+    np.testing.assert_array_equal(ref.residual_rows(vs, g, p, off, False), vs - p[:, None] * g)
 
 
 @pytest.mark.parametrize("laser_x", [None, (-0.45, 0.0, 0.3), (-0.48, -0.35, -0.2, 0.0, 0.1, 0.25, 0.4, 0.47)])
@@ -103,7 +102,7 @@ def test_residual_at_equals_residual_rows(default_config, laser_x):
     coef = table.coefficients(np.arange(n_l))
     fit = PointLoadFit(p, a, off, np.zeros(n), np.full(n, 3))
     for with_offset in (False, True):
-        want = residual_rows(vs, g, p, off if with_offset else p, with_offset)
+        want = ref.residual_rows(vs, g, p, off if with_offset else p, with_offset)
         got = residual_at(vs, coef, table.nodes_m, table.inv_h_per_m, a, p, off if with_offset else p, with_offset)
         assert got.flags.f_contiguous
         np.testing.assert_array_equal(got, want)

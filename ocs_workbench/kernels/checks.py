@@ -142,26 +142,11 @@ def median_of(a, n):
 
 
 @njit(cache=True, nogil=True)
-def residual_rows(vs, g, p, off, with_offset):
-    """r = vs − (p·g + off) per row and laser, shape (n, L), column-major (the self-checks work
-    laser by laser): the point-load fit's residual (NaN where the fit gave none). ``vs``, ``g``
-    (n, L); ``p``, ``off`` (n,)."""
-    n, n_l = vs.shape
-    out = np.empty((n_l, n)).T
-    for i in range(n):
-        for j in range(n_l):
-            f = p[i] * g[i, j]
-            if with_offset:
-                f = f + off[i]
-            out[i, j] = vs[i, j] - f
-    return out
-
-
-@njit(cache=True, nogil=True)
 def residual_at(vs, coef, nodes, inv_h, a, p, off, with_offset):
-    """:func:`residual_rows` with G at the positions ``a`` (n,) (m; not finite taken as 0)
-    evaluated per row from the cubics ``coef`` (n_el, 4, L) inside the pass (by Horner from the
-    top, as :func:`~ocs_workbench.kernels.tables.horner_rows`) rather than as an (n, L) input."""
+    """r = vs − (p·G + off) per row and laser, shape (n, L), column-major (the self-checks work
+    laser by laser; NaN where the fit gave none), with G at the positions ``a`` (n,) (m; not
+    finite taken as 0) evaluated per row from the cubics ``coef`` (n_el, 4, L) inside the pass
+    (by Horner from the top, as :func:`~ocs_workbench.kernels.tables.horner_rows`)."""
     n, n_l = vs.shape
     n_c = coef.shape[1]
     out = np.empty((n_l, n)).T
