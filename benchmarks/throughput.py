@@ -4,9 +4,13 @@ Makes (once, cached in ``benchmarks/.cache``) an hour-long 5 kHz run (18 M rows,
 2 frame lasers) and one twice as long, then measures side by side, each in a fresh process:
 
 - a bare ``pyarrow`` read of every column of the file (row group by row group);
-- the I/O floor of the job (issue 19): the same read, and a results-sized Parquet written
-  (one row per input row, as many float64 columns as the results file, filled from the run's
-  columns, row group by row group);
+- the I/O floor of the job (issue 19): the same read, and a results-shaped Parquet written
+  (one row per input row; the results file's 15 columns with their types, filled from the run's
+  columns with pyarrow compute, row group by row group) with the results writer's settings
+  (snappy, page checksums, dictionary encoding on the one string column only). Until session 7
+  the floor wrote 10 float64 columns with pyarrow's defaults, dictionary-encoding every column:
+  2.3x slower than the writer ``analyze`` uses, which made the ratios look about half what they
+  are (docs/performance.md);
 - ``ocsw analyze`` without the recording (in the child as in the ``ocsw analyze`` process:
   pandas refused, so pyarrow does not import it);
 - ``ocsw analyze`` with it;
@@ -39,19 +43,35 @@ mode, path, out = sys.argv[1], sys.argv[2], sys.argv[3]
 t0 = time.perf_counter()
 if mode in ("read", "floor"):
     import pyarrow as pa
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
     pf = pq.ParquetFile(path)
     rows, writer = 0, None
-    if mode == "floor":
-        from ocs_workbench.io.outputs import RESULT_COLUMNS
+    if mode == "floor":  # the results file's columns, types and writer settings (io/results.py)
+        f64 = pa.float64()
+        schema = pa.schema([(c, f64) for c in ("time_s", "chainage_m", "contact_force_N", "contact_position_m",
+            "wire_height_m", "accel_max_m_s2")] + [("valid", pa.bool_())] + [(c, f64) for c in ("contact_force_2_N",
+            "contact_position_2_m", "contact_force_stats_N", "speed_kmh", "fit_residual_um")]
+            + [("lasers_used", pa.int8()), ("segment", pa.int32()), ("frame_source", pa.string())])  # fmt: skip
         names = [c for c in pf.schema_arrow.names if pa.types.is_floating(pf.schema_arrow.field(c).type)]
-        schema = pa.schema([(c, pa.float64()) for c in RESULT_COLUMNS])
-        writer = pq.ParquetWriter(out + "/floor.results.parquet", schema)
+        writer = pq.ParquetWriter(out + "/floor.results.parquet", schema, write_page_checksum=True,
+                                  use_dictionary=["frame_source"])  # as io/results.py writes
     for i in range(pf.metadata.num_row_groups):
         tab = pf.read_row_group(i)
         rows += tab.num_rows
         if writer is not None:
-            cols = [tab.column(names[k % len(names)]).cast(pa.float64()) for k in range(len(RESULT_COLUMNS))]
+            src = [tab.column(names[k % len(names)]).combine_chunks() for k in range(len(schema))]
+            cols = []
+            for k, field in enumerate(schema):
+                if pa.types.is_floating(field.type):
+                    cols.append(src[k].cast(field.type))
+                elif pa.types.is_boolean(field.type):
+                    cols.append(pc.is_finite(src[k]))
+                elif pa.types.is_integer(field.type):
+                    cols.append(pc.cast(pc.fill_null(pc.if_else(pc.is_finite(src[k]), 1, 0), 0), field.type))
+                else:  # a string column of a few repeated values (frame_source)
+                    codes = pc.cast(pc.if_else(pc.is_finite(src[k]), 0, 1), pa.int8())
+                    cols.append(pa.DictionaryArray.from_arrays(codes, pa.array(["measured", "free"])).cast(field.type))
             writer.write_table(pa.Table.from_arrays(cols, schema=schema))
     if writer is not None:
         writer.close()
@@ -106,6 +126,17 @@ def measure(mode: str, path: Path, tree: Path = ROOT) -> dict:
     return res
 
 
+def _floor_shape(out: Path, stem: str) -> str:
+    """Whether the floor's file has the results file's columns and types, and both sizes."""
+    import pyarrow.parquet as pq
+
+    floor, res = out / "floor.results.parquet", out / f"{stem}.results.parquet"
+    a, b = pq.read_schema(floor), pq.read_schema(res)
+    same = [(f.name, f.type) for f in a] == [(f.name, f.type) for f in b]
+    sizes = f"floor file {floor.stat().st_size / 1e6:.0f} MB, results file {res.stat().st_size / 1e6:.0f} MB"
+    return f"{sizes}; " + ("the same columns and types" if same else f"WARNING: columns differ: {a} vs {b}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0)
@@ -134,6 +165,7 @@ def main() -> None:
                 f"{r['cpu_s']:>8.1f}{r['peak_rss_mb']:>13.0f}"
                 + (f"   rrd {r['rrd_mb']:.0f} MB" if "rrd_mb" in r else "")
             )
+        print(_floor_shape(CACHE / "out", path.stem))
     if len(table) == 2:
         for mode in ("analyze", "analyze+rrd"):
             a, b = table[0][1][mode]["peak_rss_mb"], table[1][1][mode]["peak_rss_mb"]

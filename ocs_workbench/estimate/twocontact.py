@@ -126,9 +126,12 @@ def _band_gain(fs_hz: float, band_hz: float, order: int) -> float:
 def white_noise_m(deflection_m: np.ndarray, max_rows: int = 100_000) -> float:
     """Robust σ of each laser's white noise (rms over lasers), m: 1.4826·MAD(Δ²)/√6, from at
     most ``max_rows`` evenly spread second differences."""
-    every = max(1, (len(deflection_m) - 2) // max_rows)
-    at = np.arange(0, max(len(deflection_m) - 2, 0), every)  # only the differences used
-    d2 = deflection_m[at + 2] - 2 * deflection_m[at + 1] + deflection_m[at]
+    n = len(deflection_m)
+    every = max(1, (n - 2) // max_rows)
+    m = len(range(0, max(n - 2, 0), every))  # the differences used: at rows 0, every, 2·every, …
+    span = (m - 1) * every + 1 if m else 0  # strided views, not gathers (the same values)
+    x = deflection_m
+    d2 = x[2 : 2 + span : every] - 2 * x[1 : 1 + span : every] + x[:span:every]
     sig = []
     for j in range(d2.shape[1]):
         col = d2[:, j][np.isfinite(d2[:, j])]
