@@ -21,6 +21,12 @@ outer end ≥ :data:`LEVEL_SNR` residual rms and :data:`LEVEL_ENTERS` core level
 is left to the half-level rule of :mod:`.contact_loss` (exact for a symmetrically smeared step),
 and so is every side the model cannot decide (unjudged rows in its window). See
 docs/method.md#contact-loss.
+
+A break is placed between two rows, not finer: with its step column free, the ten candidates
+between the same two rows fit the same loaded rows by the same model (moving the edge within the
+row only re-parametrises ``c`` and ``s``), so their sums of squares are equal; the first of them
+(the search's order) is the break, and its ``c`` is the break's load at the edge. The search is
+one compiled call per side (:func:`search`, ``kernels/lossedge.py``).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..estimate.filters import lowpass
+from ..kernels.lossedge import search_side
 
 __all__ = [
     "BREAK_SHARE",
@@ -44,6 +51,8 @@ __all__ = [
     "SEARCH_OUT_S",
     "VAR_MIN_N2",
     "WINDOW_S",
+    "responses",
+    "search",
     "zero_edge",
 ]
 
@@ -77,7 +86,7 @@ _HALF = 48  # rows each side of the edge in the response tables
 
 
 @lru_cache(maxsize=8)
-def _responses(fs_hz: float, band_hz: float, order: int) -> np.ndarray:
+def responses(fs_hz: float, band_hz: float, order: int) -> np.ndarray:
     """``table[d, j, n]``: the smeared ``u₊^j`` (j = 0 step, 1 ramp, 2 parabola; ``u`` in ms) at row
     ``n − _HALF`` for an edge at ``d / FRAC`` rows, loaded for rows after it."""
     n = np.arange(-3 * _HALF, 3 * _HALF + 1, dtype=float)
@@ -90,52 +99,26 @@ def _responses(fs_hz: float, band_hz: float, order: int) -> np.ndarray:
     return tab
 
 
-def _fit(a: np.ndarray, y: np.ndarray, floor_N: float) -> tuple[np.ndarray, float]:
-    """Least squares of ``y`` on the columns of ``a``; rows at or below ``floor_N`` enter only
-    where the model exceeds the floor. Returns (coefficients, sum of squares)."""
-    low = y <= floor_N
-    use = ~low
-    coef = np.linalg.lstsq(a[use], y[use], rcond=None)[0]
-    for _ in range(2):
-        over = low & (a @ coef > floor_N)
-        if not over.any():
-            break
-        use2 = use | over
-        coef = np.linalg.lstsq(a[use2], np.where(low, floor_N, y)[use2], rcond=None)[0]
-    m = np.maximum(a @ coef, 0.0)
-    r = np.where(low, np.maximum(m - floor_N, 0.0), y - m)
-    return coef, float(r @ r)
+def search(y: np.ndarray, row0: int, tab: np.ndarray, span: tuple[int, int], step: int, floor_N: float):
+    """The best edge over the candidate rows ``span`` for the load ``y`` of rows ``row0 …``: (sum
+    of squares, edge row, the model's load at the window's outer end, the break's load at the edge
+    — infinite when its fade part levels off: a step), a break preferred to a fade by
+    :data:`KAPPA` residual variances. Each candidate (every 1/:data:`FRAC` row) is a least-squares
+    fit of both models, rows at or below ``floor_N`` entering only where the model exceeds it: one
+    compiled call (:func:`ocs_workbench.kernels.lossedge.search_side`).
 
-
-def _search(y: np.ndarray, rows: np.ndarray, tab: np.ndarray, span: tuple[int, int], step: int, floor_N: float):
-    """The best edge over the candidate rows ``span``: (sum of squares, edge row, the model's load
-    at the window's outer end, the break's load at the edge — infinite when its fade part levels
-    off: a step), a break preferred to a fade by :data:`KAPPA` residual variances."""
-    outer = -1 if step > 0 else 0
-    best = {True: (math.inf, math.nan, 0.0), False: (math.inf, math.nan, 0.0)}
-    step_N = math.inf  # the break fit's load at its edge
-    for e_int in range(*span):
-        for d in range(FRAC):
-            if step < 0:  # loaded before e_int + d/FRAC: the table mirrored
-                dd, idx = (FRAC - d) % FRAC, e_int - rows + (1 if d else 0) + _HALF
-            else:
-                dd, idx = d, rows - e_int + _HALF
-            a = tab[dd][:, idx].T
-            for brk in (True, False):
-                coef, sse = _fit(a if brk else a[:, 1:], y, floor_N)
-                if brk and coef[0] < 0:
-                    continue
-                flat = coef[-1] < -FLATTEN * coef[-2] / (1000.0 * WINDOW_S)  # the fade part levels off
-                if flat and not brk:
-                    continue  # a "fade" levelling off within the window is a smeared step
-                if sse < best[brk][0]:  # the model's load at the window's outer end
-                    level = float(a[outer] @ (coef if brk else np.r_[0.0, coef]))
-                    best[brk] = (sse, e_int + d / FRAC, level)
-                    step_N = (math.inf if flat else float(coef[0])) if brk else step_N
-    var = max(best[True][0] / max(len(rows) - 3, 1), VAR_MIN_N2)
-    if best[True][0] < best[False][0] - KAPPA * var:
-        return (*best[True], step_N)
-    return (*best[False], 0.0)
+    Raises IndexError when a candidate's rows fall outside the response table ``tab`` (rates above
+    ~8 kHz: the table's ±:data:`_HALF` rows are too few for the window)."""
+    n, size = len(y), tab.shape[2]
+    if step < 0:  # the table's row index of every candidate, its extremes
+        lo, hi = span[0] - (row0 + n - 1) + _HALF, span[1] - 1 - row0 + (1 if FRAC > 1 else 0) + _HALF
+    else:
+        lo, hi = row0 - (span[1] - 1) + _HALF, row0 + n - 1 - span[0] + _HALF
+    if span[1] > span[0] and (lo < 0 or hi >= size):
+        raise IndexError(f"edge candidates reach rows {lo} … {hi} of a response table of {size}")
+    y = np.ascontiguousarray(y, dtype=float)
+    return search_side(y, int(row0), tab, int(span[0]), int(span[1]), int(step), float(floor_N),
+                       1000.0 * WINDOW_S, FLATTEN, KAPPA, VAR_MIN_N2)  # fmt: skip
 
 
 def zero_edge(
@@ -176,13 +159,13 @@ def zero_edge(
     y = p[rows]
     if (y > enter_N).sum() < 6:
         return None
-    tab = _responses(float(fs_hz), float(band_hz), int(order))
+    tab = responses(float(fs_hz), float(band_hz), int(order))
     out = round(SEARCH_OUT_S * fs_hz)
     span = (i - out, i + n_in) if step < 0 else (i - n_in, i + out)
-    sse, edge, level, step_N = _search(y, rows, tab, span, step, enter_N)
+    sse, edge, level, step_N = search(y, int(rows[0]), tab, span, step, enter_N)
     floor = FLOOR_SIGMAS * math.sqrt(sse / len(rows))
     if floor > enter_N and (y > floor).sum() >= 6:
-        sse, edge, level, step_N = _search(y, rows, tab, span, step, floor)
+        sse, edge, level, step_N = search(y, int(rows[0]), tab, span, step, floor)
     rms = math.sqrt(sse / len(rows))
     if step_N > BREAK_SHARE * level or not math.isfinite(edge) or level < max(LEVEL_SNR * rms, LEVEL_ENTERS * enter_N):
         return None
