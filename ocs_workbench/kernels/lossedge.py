@@ -80,22 +80,22 @@ def model_at(a, r, c0, k, coef):
 
 
 @njit(cache=True, nogil=True)
-def floor_fit(a, y, floor_N, c0, k, coef, low, use, target, w, z):
-    """The edge model's fit on columns ``c0 … c0+k`` of ``a`` (n, 3): rows at or below ``floor_N``
-    enter (at the floor) only where the model exceeds it, decided afresh from each fit, two
-    iterations at most; returns the sum of squares (``coef[:k]`` the coefficients)."""
+def floor_fit(a, y, floor_N, c0, k, low, target, coef, use, w, z):
+    """The edge model's fit on columns ``c0 … c0+k`` of ``a`` (n, 3): rows ``low`` (at or below
+    ``floor_N``; ``target`` the floor there, else ``y``) enter only where the model exceeds the
+    floor, decided afresh from each fit, two iterations at most; returns the sum of squares
+    (``coef[:k]`` the coefficients)."""
     n = y.shape[0]
     for r in range(n):
-        low[r] = y[r] <= floor_N
         use[r] = not low[r]
-        target[r] = floor_N if low[r] else y[r]
     lstsq_rows(a, target, use, c0, k, coef, w, z)
     for _ in range(2):
         over = False
         for r in range(n):
-            enter = low[r] and model_at(a, r, c0, k, coef) > floor_N
-            use[r] = enter or not low[r]
-            over = over or enter
+            if low[r]:
+                enter = model_at(a, r, c0, k, coef) > floor_N
+                use[r] = enter
+                over = over or enter
         if not over:
             break
         lstsq_rows(a, target, use, c0, k, coef, w, z)
@@ -136,6 +136,9 @@ def search_side(y, row0, tab, span_lo, span_hi, step, floor_N, window_ms, flatte
     low, use = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
     coef = np.zeros(3)
     best_sse, best_edge, best_level = np.full(2, np.inf), np.full(2, np.nan), np.zeros(2)
+    for r in range(n):  # the rows at or below the floor, and the floor as their target
+        low[r] = y[r] <= floor_N
+        target[r] = floor_N if low[r] else y[r]
     step_N = np.inf
     seen = span_lo - 2  # the last edge group (rows between two rows) a break was taken from
     for e_int in range(span_lo, span_hi):
@@ -147,7 +150,7 @@ def search_side(y, row0, tab, span_lo, span_hi, step, floor_N, window_ms, flatte
                     continue  # the same fit as the group's first break: never strictly better
                 c0 = b
                 k = 3 - b
-                sse = floor_fit(a, y, floor_N, c0, k, coef, low, use, target, w, z)
+                sse = floor_fit(a, y, floor_N, c0, k, low, target, coef, use, w, z)
                 if b == 0 and coef[0] < 0:
                     continue
                 if b == 0:
