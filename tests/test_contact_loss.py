@@ -229,3 +229,19 @@ def test_lasers_dropped_inside_a_loss_give_no_load_there(loss_runs_sim, default_
         (ev,) = [ev for ev in found if ev.time_start_s < t[e] and ev.time_end_s > t[s]]
         if e - s >= 50:
             assert abs(ev.duration_s + 1 / sim.fs_hz - (e - s) / sim.fs_hz) <= 0.001 and "unjudged" in ev.detail
+
+
+def test_losses_at_10_khz_are_found_with_their_duration(default_config, tmp_path):
+    """Above ~8 kHz the edge model's window reaches beyond ±48 rows: its response table grows
+    with the rate (main before raised IndexError at 10 kHz on the first loss)."""
+    losses = [(60.0, None, 0.008), (100.0, None, 0.012), (140.0, None, 0.020)]
+    sim = simulate_run(default_config, length_m=200, speed_kmh=160, fs_hz=10000.0, seed=1, hard_spots=[],
+                       contact_losses=losses)  # fmt: skip
+    path = tmp_path / "fast.parquet"
+    sim.write(path)
+    found = sorted((e for e in analyze(path, default_config, keep_rows=False).events if e.kind == "contact_loss"),
+                   key=lambda e: e.time_start_s)  # fmt: skip
+    starts, ends = true_runs(sim.truth["contact_force_N"] <= 0)
+    assert len(found) == len(starts) == 3
+    for s, e, ev in zip(starts, ends, found, strict=True):
+        assert abs(ev.duration_s + 1 / sim.fs_hz - (e - s) / sim.fs_hz) <= 0.001

@@ -53,6 +53,7 @@ __all__ = [
     "WINDOW_S",
     "responses",
     "search",
+    "table_half_rows",
     "zero_edge",
 ]
 
@@ -82,20 +83,29 @@ FLOOR_SIGMAS = 3.0
 LEVEL_ENTERS = 4.0
 #: … and this many residual rms.
 LEVEL_SNR = 10.0
-_HALF = 48  # rows each side of the edge in the response tables
+_HALF = 48  # rows each side of the edge in the response tables (more where the window needs them)
+
+
+def table_half_rows(fs_hz: float) -> int:
+    """Rows each side of the edge in the response table at ``fs_hz``: :data:`_HALF`, or as many as
+    the window and the candidates reach (above ~8 kHz)."""
+    n_out, n_in, out = (round(s * fs_hz) for s in (WINDOW_S, SEARCH_IN_S, SEARCH_OUT_S))
+    return max(_HALF, n_out + n_in, n_in + out)
 
 
 @lru_cache(maxsize=8)
 def responses(fs_hz: float, band_hz: float, order: int) -> np.ndarray:
     """``table[d, j, n]``: the smeared ``u₊^j`` (j = 0 step, 1 ramp, 2 parabola; ``u`` in ms) at row
-    ``n − _HALF`` for an edge at ``d / FRAC`` rows, loaded for rows after it."""
-    n = np.arange(-3 * _HALF, 3 * _HALF + 1, dtype=float)
-    tab = np.empty((FRAC, 3, 2 * _HALF + 1))
+    ``n − half`` (``half``: :func:`table_half_rows`) for an edge at ``d / FRAC`` rows, loaded for
+    rows after it."""
+    half = table_half_rows(fs_hz)
+    n = np.arange(-3 * half, 3 * half + 1, dtype=float)
+    tab = np.empty((FRAC, 3, 2 * half + 1))
     for d in range(FRAC):
         u = (n - d / FRAC) / fs_hz * 1000.0
         for j in range(3):
             seq = np.where(u > 0, np.maximum(u, 0.0) ** j, 0.0)
-            tab[d, j] = lowpass(seq, fs_hz, band_hz, order)[2 * _HALF : 4 * _HALF + 1]
+            tab[d, j] = lowpass(seq, fs_hz, band_hz, order)[2 * half : 4 * half + 1]
     return tab
 
 
@@ -107,13 +117,13 @@ def search(y: np.ndarray, row0: int, tab: np.ndarray, span: tuple[int, int], ste
     fit of both models, rows at or below ``floor_N`` entering only where the model exceeds it: one
     compiled call (:func:`ocs_workbench.kernels.lossedge.search_side`).
 
-    Raises IndexError when a candidate's rows fall outside the response table ``tab`` (rates above
-    ~8 kHz: the table's ±:data:`_HALF` rows are too few for the window)."""
+    Raises IndexError when a candidate's rows fall outside the response table ``tab``."""
     n, size = len(y), tab.shape[2]
+    half = (size - 1) // 2
     if step < 0:  # the table's row index of every candidate, its extremes
-        lo, hi = span[0] - (row0 + n - 1) + _HALF, span[1] - 1 - row0 + (1 if FRAC > 1 else 0) + _HALF
+        lo, hi = span[0] - (row0 + n - 1) + half, span[1] - 1 - row0 + (1 if FRAC > 1 else 0) + half
     else:
-        lo, hi = row0 - (span[1] - 1) + _HALF, row0 + n - 1 - span[0] + _HALF
+        lo, hi = row0 - (span[1] - 1) + half, row0 + n - 1 - span[0] + half
     if span[1] > span[0] and (lo < 0 or hi >= size):
         raise IndexError(f"edge candidates reach rows {lo} … {hi} of a response table of {size}")
     y = np.ascontiguousarray(y, dtype=float)
