@@ -60,11 +60,13 @@ class StartCheck:
         # the raw evidence: the readings before the self-checks compensated an offset (a swap or a
         # wrong offset from the start is the start check's to name, not an offset shift's), and the
         # rows the misfit check took out (the evidence this check explains)
-        vals = (r.time_s, r.chainage_m, e.laser_height_m + e.laser_offset_m, e.frame_line_m, e.force_raw_N,
-                e.position_raw_m, e.residual_rms_m, e.dynamic_modal, e.valid | e.misfit,
-                e.laser_offset_m.any(axis=1))  # fmt: skip
+        # (of the rows taken only: the first seconds, not the block)
+        offset = e.laser_offset_m[take]
+        vals = (r.time_s[take], r.chainage_m[take], e.laser_height_m[take] + offset, e.frame_line_m[take],
+                e.force_raw_N[take], e.position_raw_m[take], e.residual_rms_m[take], e.dynamic_modal[take],
+                e.valid[take] | e.misfit[take], offset.any(axis=1))  # fmt: skip
         for k, v in zip(_FIELDS, vals, strict=True):
-            self.parts[k].append(v[take])
+            self.parts[k].append(v)
         self.n += len(take)
         if self.n >= int(START_S * self.fs_hz):
             self.finish()

@@ -1,6 +1,8 @@
-"""Per-row reductions of (rows, lasers) arrays in one pass: numpy's ``np.isfinite(x).all(axis=1)``
-and ``m.any(axis=1)`` make a temporary and reduce along the short axis slowly (a few lasers per
-row); these read each row once. Exact (booleans): tests/test_kernels_fit.py."""
+"""Reductions of (rows, lasers) arrays in one pass: numpy's ``np.isfinite(x).all(axis=1)`` and
+``m.any(axis=1)`` make a temporary and reduce along the short axis slowly (a few lasers per row),
+and ``m.sum(axis=0)`` of a boolean (rows, lasers) mask casts and strides (~7 ms per 340 000 × 5);
+these read each row once. Exact (booleans, counts): tests/test_kernels_fit.py,
+tests/test_kernels_lossedge.py."""
 
 from __future__ import annotations
 
@@ -33,4 +35,28 @@ def any_rows(mask):
             if mask[i, j]:
                 out[i] = True
                 break
+    return out
+
+
+@njit(cache=True, nogil=True)
+def column_counts(x):
+    """``np.count_nonzero(x, axis=0)`` of ``x`` (n, m) (bool or float: NaN counts), shape (m,) int64."""
+    n, m = x.shape
+    out = np.zeros(m, dtype=np.int64)
+    for i in range(n):
+        for j in range(m):
+            if x[i, j] != 0:
+                out[j] += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def column_nan_counts(x):
+    """``np.isnan(x).sum(axis=0)`` of ``x`` (n, m) float, shape (m,) int64."""
+    n, m = x.shape
+    out = np.zeros(m, dtype=np.int64)
+    for i in range(n):
+        for j in range(m):
+            if np.isnan(x[i, j]):
+                out[j] += 1
     return out

@@ -29,6 +29,7 @@ from ..estimate.twocontact import widest_stagger
 from ..io.masts import Masts
 from ..io.run import RunHeader
 from ..io.segments import Segments
+from ..kernels.rowmask import column_counts, column_nan_counts
 from ..rows import segment_pieces, time_gaps
 from .types import Block, Detected, EstimatedWindow
 
@@ -126,8 +127,8 @@ class Coverage:
             i = int(row) - r.row_offset
             if 0 <= i < r.n_samples:
                 gaps.append((int(row), float(r.chainage_m[i]), float(r.time_s[i]), float(gap)))
-        dropouts = np.concatenate([e.dropout_mask.sum(axis=0), np.isnan(r.frame_range_m).sum(axis=0)])
-        spikes = np.concatenate([e.spike_mask.sum(axis=0), e.frame_spike_mask.sum(axis=0)])
+        dropouts = np.concatenate([column_counts(e.dropout_mask), column_nan_counts(r.frame_range_m)])
+        spikes = np.concatenate([column_counts(e.spike_mask), column_counts(e.frame_spike_mask)])
         return cls(
             rows=r.n_samples,
             solved=int(np.isfinite(e.force_raw_N).sum()),
@@ -146,8 +147,8 @@ class Coverage:
             frame_free=int(np.count_nonzero(e.frame_free)),
             frame_free_valid=int(np.count_nonzero(e.frame_free & e.valid)),
             misfit=int(np.count_nonzero(e.misfit)),
-            faults=tuple(int(v) for v in e.fault_mask.sum(axis=0)),
-            offset_compensated=tuple(int(v) for v in np.count_nonzero(e.laser_offset_m, axis=0)),
+            faults=tuple(int(v) for v in column_counts(e.fault_mask)),
+            offset_compensated=tuple(int(v) for v in column_counts(e.laser_offset_m)),
         )
 
     def merge(self, other: Coverage) -> Coverage:
