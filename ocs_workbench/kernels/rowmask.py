@@ -45,8 +45,7 @@ def column_counts(x):
     out = np.zeros(m, dtype=np.int64)
     for i in range(n):
         for j in range(m):
-            if x[i, j] != 0:
-                out[j] += 1
+            out[j] += x[i, j] != 0  # branch-free
     return out
 
 
@@ -57,6 +56,5 @@ def column_nan_counts(x):
     out = np.zeros(m, dtype=np.int64)
     for i in range(n):
         for j in range(m):
-            if np.isnan(x[i, j]):
-                out[j] += 1
+            out[j] += np.isnan(x[i, j])
     return out
