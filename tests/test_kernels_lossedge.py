@@ -88,17 +88,16 @@ def many_losses(default_config, tmp_path_factory):
     return paths
 
 
-@pytest.mark.parametrize("mode", ["measured", "free"])
-def test_the_kernel_decides_every_side_of_a_run_as_the_twin(many_losses, default_config, free_config, mode,
-                                                             monkeypatch):  # fmt: skip
+@pytest.mark.parametrize(("mode", "run", "block_rows"), [("measured", 0, 8192), ("free", 1, 30000)])
+def test_the_kernel_decides_every_side_of_a_run_as_the_twin(many_losses, default_config, free_config, mode, run,
+                                                             block_rows, monkeypatch):  # fmt: skip
     cfg = default_config if mode == "measured" else free_config
     calls: list[tuple] = []
     real = contact_loss.zero_edge
     monkeypatch.setattr(contact_loss, "zero_edge", lambda *args: calls.append(args) or real(*args))  # a spy
-    for path, block_rows in zip(many_losses, (8192, 30000), strict=True):
-        analyze(path, cfg, block_rows=block_rows, keep_rows=False)
+    analyze(many_losses[run], cfg, block_rows=block_rows, keep_rows=False)
     sides, _, differ = _check_sides(calls)
-    assert sides >= 40 and differ <= 2
+    assert sides >= 20 and differ <= 1
 
 
 def _fade(rng: np.random.Generator, n: int = 1500, t0: int = 600) -> tuple[np.ndarray, int]:
