@@ -5,6 +5,8 @@ points at the strip's ends)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from fit_reference import grid_pick_loop
 
 from ocs_workbench.estimate.pointload import GreenTable
 from ocs_workbench.kernels.linsolve import solve_rows
@@ -163,16 +165,53 @@ def test_two_load_grid_pick_equals_numpy(default_config):
     grid, gi, gj = twoload._grid_pairs((-0.6, 0.6), 21)
     g = table(grid)
     for with_offset in (False, True):
-        ref_k, ref_found = twoload._grid_pick(v, g, gi, gj, with_offset)
+        ref_k, ref_found = grid_pick_loop(v, g, gi, gj, with_offset)
         k, found, unsure = two_load_grid_rows(v, np.ascontiguousarray(g), gi.astype(np.int64), gj.astype(np.int64),
                                               with_offset, 1e-12)  # fmt: skip
         np.testing.assert_array_equal(k[~unsure], ref_k[~unsure])
         np.testing.assert_array_equal(found[~unsure], ref_found[~unsure])
-        sub_k, sub_found = twoload._grid_pick(v[unsure], g, gi, gj, with_offset)  # numpy on those rows alone
+        sub_k, sub_found = grid_pick_loop(v[unsure], g, gi, gj, with_offset)  # numpy on those rows alone
         np.testing.assert_array_equal(sub_k, ref_k[unsure])
         np.testing.assert_array_equal(sub_found, ref_found[unsure])
         assert unsure[:30].all()  # exact ties are left to numpy
         assert unsure[60:].mean() < 0.15, unsure[60:].mean()  # (one-load rows: a force near 0)
+
+
+@pytest.mark.parametrize("batch", [1, 700, 1 << 15])
+def test_two_load_grid_pick_batched_equals_pair_by_pair(default_config, monkeypatch, batch):
+    """The grid pick of the unsure rows (all pairs' forces from stacked arrays, in batches of
+    pairs) equals the pair-by-pair numpy loop bit for bit: the pick, and every pair's forces and
+    residual, on dirty rows (two loads, one, none, ties, readings pulled down, noise, a heave)."""
+    from ocs_workbench.estimate import twoload
+
+    monkeypatch.setattr(twoload, "PICK_BATCH_ROWS", batch)
+    table = GreenTable(build_model(default_config), default_config.sensors.laser_x_m)
+    rng = np.random.default_rng(29)
+    m = 400
+    a1, a2 = rng.uniform(-0.6, 0.0, m), rng.uniform(0.0, 0.6, m)
+    p1, p2 = rng.uniform(0, 120, (m, 1)), np.where(rng.random((m, 1)) < 0.3, 0.0, rng.uniform(0, 80, (m, 1)))
+    v = p1 * table(a1) + p2 * table(a2) + rng.normal(0, 5e-6, (m, 5)) + rng.normal(0, 1e-3, (m, 1))
+    v[:20] = 0.0
+    v[20:40] *= -1.0
+    v[40:60] = v[40]  # repeated rows: the same pick
+    v[60:80] += rng.standard_cauchy((20, 5)) * 1e-5  # spikes
+    grid, gi, gj = twoload._grid_pairs((-0.6, 0.6), 21)
+    g = table(grid)
+    for with_offset in (False, True):
+        for rows in (slice(None), slice(0, 1), slice(37, 39)):
+            k, found = twoload._grid_pick(v[rows], g, gi, gj, with_offset)
+            ref_k, ref_found = grid_pick_loop(v[rows], g, gi, gj, with_offset)
+            np.testing.assert_array_equal(k, ref_k)
+            np.testing.assert_array_equal(found, ref_found)
+        n_p = len(gi)  # every pair's forces and residual, stacked as the pick stacks them
+        vb = np.broadcast_to(v, (n_p, m, 5)).reshape(-1, 5)
+        stacked = twoload.forces_at(vb, np.repeat(g[gi], m, axis=0), np.repeat(g[gj], m, axis=0), with_offset)
+        for k in range(0, n_p, 17):
+            one = twoload.forces_at(
+                v, np.broadcast_to(g[gi[k]], v.shape), np.broadcast_to(g[gj[k]], v.shape), with_offset
+            )
+            for x, y in zip(stacked, one, strict=True):
+                np.testing.assert_array_equal(x[k * m : (k + 1) * m], y)
 
 
 def test_cache_directory_follows_every_kernel_source(tmp_path):

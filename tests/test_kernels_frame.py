@@ -54,3 +54,26 @@ def test_pattern_groups_equal_one_pass_per_pattern(n_lasers):
     for (cols, rows), code in zip(groups, expect, strict=True):
         assert cols.tolist() == [j for j in range(n_lasers) if code >> j & 1]
         np.testing.assert_array_equal(rows, np.flatnonzero(codes == code))
+
+
+@pytest.mark.parametrize("n_lasers", [1, 5, 20])
+def test_finite_codes_equal_the_mask_codes_and_counts(n_lasers):
+    """The one-pass codes and counts of the finite columns equal the mask's (NaN, ±inf, finite,
+    a strided view) and their groups equal the mask's groups."""
+    from ocs_workbench.estimate.patterns import code_groups, finite_codes, pattern_codes, pattern_groups
+
+    rng = np.random.default_rng(n_lasers)
+    v = rng.normal(size=(2000, n_lasers + 1))
+    r = rng.random(v.shape)
+    v[r < 0.05] = np.nan
+    v[(r >= 0.05) & (r < 0.07)] = np.inf
+    v[(r >= 0.07) & (r < 0.08)] = -np.inf
+    v = v[::2, 1:]  # a strided view
+    ok = np.isfinite(v)
+    codes, counts = finite_codes(v)
+    np.testing.assert_array_equal(codes, pattern_codes(ok))
+    np.testing.assert_array_equal(counts, ok.sum(axis=1))
+    assert counts.dtype == ok.sum(axis=1).dtype
+    for (c1, r1), (c2, r2) in zip(code_groups(codes, n_lasers, 2), pattern_groups(ok, 2), strict=True):
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_array_equal(r1, r2)

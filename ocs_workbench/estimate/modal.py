@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.fe import StripModel
-from .patterns import pattern_groups
+from .patterns import code_groups, finite_codes
 from .pointload import GreenTable
 
 
@@ -59,7 +59,7 @@ def basis_coordinates(values: np.ndarray, psi_l: np.ndarray) -> tuple[np.ndarray
     k = psi_l.shape[1]
     out = np.zeros((n, k))
     solved = np.zeros(n, dtype=bool)
-    for cols, rows in pattern_groups(np.isfinite(values), k):
+    for cols, rows in code_groups(finite_codes(values)[0], values.shape[1], k):
         if rows is None:
             out = values @ np.linalg.pinv(psi_l).T
             solved[:] = True
@@ -86,13 +86,15 @@ def fill_missing_lasers(values: np.ndarray, basis: np.ndarray) -> np.ndarray:
     quantities derived from all lasers do not jump when the set of valid lasers changes.
 
     Rows are grouped by pattern; with fewer valid lasers than ``k`` the basis is truncated; rows
-    with fewer than 2 valid lasers stay NaN.
+    with fewer than 2 valid lasers stay NaN. Nothing to fill: ``values`` itself (not a copy).
     """
-    out = values.copy()
+    out = values
     n_l = values.shape[1]
-    for cols, rows in pattern_groups(np.isfinite(values), 2):
+    for cols, rows in code_groups(finite_codes(values)[0], n_l, 2):
         if len(cols) == n_l:
             continue
+        if out is values:
+            out = values.copy()
         miss = np.setdiff1d(np.arange(n_l), cols)
         k = min(basis.shape[1], len(cols))
         coef = values[np.ix_(rows, cols)] @ np.linalg.pinv(basis[cols, :k]).T

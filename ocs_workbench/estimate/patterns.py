@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..kernels.patterns import pattern_codes_rows, rows_by_code
+from ..kernels.patterns import finite_codes_rows, pattern_codes_rows, rows_by_code
 
 
 def pattern_codes(ok: np.ndarray) -> np.ndarray:
@@ -37,8 +37,19 @@ def pattern_groups(ok: np.ndarray, min_valid: int = 0) -> Iterator[tuple[np.ndar
     ``cols`` are the valid column indices (ascending); ``rows`` the row indices of the group, or
     ``None`` when the group is every row and every column (use the arrays as they are).
     """
-    n_l = ok.shape[1]
-    codes = pattern_codes(ok)
+    return code_groups(pattern_codes(ok), ok.shape[1], min_valid)
+
+
+def finite_codes(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``pattern_codes(np.isfinite(v))`` and ``np.isfinite(v).sum(axis=1)`` (each (n,) int64) of
+    ``v`` (n, L) float, L ≤ 62, in one compiled pass."""
+    if v.shape[1] > 62:
+        raise ValueError(f"at most 62 lasers, got {v.shape[1]}")
+    return finite_codes_rows(v)
+
+
+def code_groups(codes: np.ndarray, n_l: int, min_valid: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
+    """:func:`pattern_groups` from the rows' codes (n,) (:func:`pattern_codes`) of ``n_l`` columns."""
     full = (1 << n_l) - 1
     if n_l > 16:
         present = np.unique(codes)

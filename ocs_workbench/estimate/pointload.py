@@ -23,7 +23,7 @@ import numpy as np
 from ..kernels.pointload import final_fit_at, final_fit_rows, gauss_newton_rows, green_and_slope_rows, grid_start_rows
 from ..kernels.tables import horner_rows
 from ..model.fe import StripModel
-from .patterns import pattern_groups
+from .patterns import code_groups, finite_codes
 
 
 @dataclass(frozen=True)
@@ -193,12 +193,11 @@ def fit_point_load(
     pos = np.full(n, np.nan)
     off = np.zeros(n)
     res = np.full(n, np.nan)
-    valid = np.isfinite(v_m)
-    counts = valid.sum(axis=1)
+    codes, counts = finite_codes(v_m)  # the valid lasers' pattern and count per row, one pass
     grid = np.linspace(a_range_m[0], a_range_m[1], n_grid)
     for lo in range(0, n, FIT_CHUNK_ROWS):  # rows are independent; chunks keep temporaries in cache
         hi = min(lo + FIT_CHUNK_ROWS, n)
-        for cols, rows in pattern_groups(valid[lo:hi], min_lasers):
+        for cols, rows in code_groups(codes[lo:hi], v_m.shape[1], min_lasers):
             v = v_m[lo:hi] if rows is None else v_m[lo:hi][np.ix_(rows, cols)]
             where = slice(lo, hi) if rows is None else rows + lo
             force[where], pos[where], off[where], res[where] = _fit_group(

@@ -104,16 +104,36 @@ def fit_two_loads(
     return TwoLoadFit(*out)
 
 
+#: rows × pairs of one batch of :func:`_grid_pick` (its temporaries: a few (batch, L) arrays)
+PICK_BATCH_ROWS = 1 << 15
+
+
 def _grid_pick(v, g, gi, gj, with_offset):
     """The numpy pick of the grid search (the compiled one's reference; used on its unsure rows):
-    the first pair of least residual with both forces ≥ 0, and whether one is."""
-    best = np.full(len(v), np.inf)
-    k_best = np.zeros(len(v), dtype=np.int64)
-    for k in range(len(gi)):
-        p1, p2, rss = forces_at(v, np.broadcast_to(g[gi[k]], v.shape), np.broadcast_to(g[gj[k]], v.shape), with_offset)
-        rss = np.where((p1 >= 0) & (p2 >= 0), rss, np.inf)
-        better = rss < best
-        best[better], k_best[better] = rss[better], k
+    the first pair of least residual with both forces ≥ 0, and whether one is.
+
+    The rows are repeated for a batch of pairs and every pair's forces come from one
+    :func:`forces_at` of the stacked (pairs·rows, L) arrays: the same products and sums per row
+    and pair as one call per pair (tests/fit_reference.py, equal bit for bit), far fewer calls."""
+    u, n_l = v.shape
+    best = np.full(u, np.inf)
+    k_best = np.zeros(u, dtype=np.int64)
+    if not u:
+        return k_best, np.isfinite(best)
+    step = max(1, PICK_BATCH_ROWS // u)
+    cols = np.arange(u)
+    for k0 in range(0, len(gi), step):
+        ks = np.arange(k0, min(k0 + step, len(gi)))
+        vb = np.broadcast_to(v, (len(ks), u, n_l)).reshape(-1, n_l)
+        ab = np.broadcast_to(g[gi[ks]][:, None, :], (len(ks), u, n_l)).reshape(-1, n_l)
+        bb = np.broadcast_to(g[gj[ks]][:, None, :], (len(ks), u, n_l)).reshape(-1, n_l)
+        p1, p2, rss = forces_at(vb, ab, bb, with_offset)
+        ok = (p1 >= 0) & (p2 >= 0) & ~np.isnan(rss)  # NaN is never "less" in the loop's test either
+        rss = np.where(ok, rss, np.inf).reshape(len(ks), u)
+        first = np.argmin(rss, axis=0)  # the first least pair of the batch
+        least = rss[first, cols]
+        better = least < best
+        best[better], k_best[better] = least[better], ks[first[better]]
     return k_best, np.isfinite(best)
 
 

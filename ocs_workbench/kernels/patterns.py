@@ -25,6 +25,26 @@ def pattern_codes_rows(ok):
 
 
 @njit(cache=True, nogil=True)
+def finite_codes_rows(v):
+    """:func:`pattern_codes_rows` of ``np.isfinite(v)`` for ``v`` (n, L) float, L ≤ 62, and the
+    count of finite columns per row (``np.isfinite(v).sum(axis=1)``), each shape (n,) int64, in
+    one pass (no (n, L) mask)."""
+    n, n_l = v.shape
+    codes = np.zeros(n, dtype=np.int64)
+    counts = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        k = 0
+        for j in range(n_l):
+            if np.isfinite(v[i, j]):
+                c |= np.int64(1) << j
+                k += 1
+        codes[i] = c
+        counts[i] = k
+    return codes, counts
+
+
+@njit(cache=True, nogil=True)
 def rows_by_code(codes, n_codes):
     """Counting sort of ``codes`` (n,) in [0, n_codes): the count and first position of each code,
     each shape (n_codes,), and the row indices ordered by code, ascending within a code (n,)."""
