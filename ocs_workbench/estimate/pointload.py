@@ -69,6 +69,7 @@ class GreenTable:
         self._inv_h = 1.0 / np.diff(nodes)
         self._weights: dict[tuple, np.ndarray] = {}
         self._coef_cols: dict[tuple, np.ndarray] = {}
+        self._grid_cols: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def nodes_m(self) -> np.ndarray:
@@ -95,6 +96,19 @@ class GreenTable:
     def with_slope(self, a_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """G and dG/da at ``a_m`` (n,), each shape (n, n_lasers), m/N and 1/N."""
         return green_and_slope_rows(self._coef, self._nodes, self._inv_h, np.ascontiguousarray(a_m, dtype=float))
+
+    def grid_columns(self, grid: np.ndarray, cols: np.ndarray, with_offset: bool) -> tuple[np.ndarray, np.ndarray]:
+        """G at the positions ``grid`` (k,) for lasers ``cols``, centred over them ``with_offset``
+        (contiguous, (k, len(cols))), and Σ G² per position (k,); computed once per grid and lasers."""
+        key = (grid.tobytes(), tuple(int(c) for c in cols), bool(with_offset))
+        got = self._grid_cols.get(key)
+        if got is None:
+            g = self(grid)[:, cols]
+            if with_offset:
+                g = g - g.mean(axis=-1, keepdims=True)
+            g = np.ascontiguousarray(g)
+            got = self._grid_cols[key] = (g, _dot(g, g))
+        return got
 
     def linear_weights(self, cols: np.ndarray, a_range_m: tuple[float, float]) -> np.ndarray:
         """Weights W (len(cols), 2) with [P, P·a] ≈ v[cols] @ W for v = P·G(x_L, a), any a.
@@ -135,11 +149,8 @@ def _gauss_newton(v, table, cols, a, p, with_offset, h, a_range, n_iter):
 def _grid_start(v, table, cols, grid, with_offset):
     """Best position on ``grid`` (P eliminated) and its P, per row (compiled:
     :func:`~ocs_workbench.kernels.pointload.grid_start_rows`)."""
-    g = table(grid)[:, cols]
-    if with_offset:
-        g = g - g.mean(axis=-1, keepdims=True)
-    g = np.ascontiguousarray(g)
-    return grid_start_rows(np.ascontiguousarray(v, dtype=float), g, _dot(g, g), grid, bool(with_offset))
+    g, gg = table.grid_columns(grid, cols, with_offset)
+    return grid_start_rows(np.ascontiguousarray(v, dtype=float), g, gg, grid, bool(with_offset))
 
 
 #: a row whose last Gauss–Newton step from the linear start still moved the position by more
