@@ -198,6 +198,34 @@ def test_lowpass_kernel_equals_scipy_sosfiltfilt(order, band_hz, shape, axis):
     )
 
 
+@pytest.mark.parametrize(("shape", "axis"), [((20000, 3), 0), ((20000, 5), 0), ((4, 3001), 1), ((3000, 2, 3), 0)])
+def test_filters_read_strided_inputs_as_their_contiguous_copies(shape, axis):
+    """The filter and second-difference kernels read the channels in place (strided, e.g. the
+    (n, k) modal coordinates down axis 0): equal bit for bit to filtering the transposed
+    contiguous copy (the way before), on dirty data (spikes, steps, a NaN-free drift)."""
+    from ocs_workbench.estimate.filters import _sos_and_zi, lowpass, second_difference
+    from ocs_workbench.kernels.filters import sosfiltfilt_rows
+    from ocs_workbench.kernels.tables import second_difference_rows
+
+    rng = np.random.default_rng(len(shape) + shape[-1])
+    x = np.cumsum(rng.normal(0, 1e-4, shape), axis=axis) + 1.2
+    x[rng.random(shape) < 0.01] += 5e-3
+    n = shape[axis]
+    sos, zi = _sos_and_zi(300.0, 5000.0, 4)
+    moved = np.moveaxis(x, axis, -1).reshape(-1, n)
+    pad = min(12 * (2 * len(sos) + 1), n - 1)
+    np.testing.assert_array_equal(sosfiltfilt_rows(sos, zi, moved, pad),
+                                  sosfiltfilt_rows(sos, zi, np.ascontiguousarray(moved), pad))  # fmt: skip
+    got = lowpass(x, 5000.0, 300.0, 4, axis=axis)
+    np.testing.assert_array_equal(got, np.moveaxis(sosfiltfilt_rows(sos, zi, np.ascontiguousarray(moved), pad).reshape(
+        np.moveaxis(x, axis, -1).shape), -1, axis))  # fmt: skip
+    y = np.moveaxis(got, axis, 0)
+    rows = y.reshape(len(y), -1)
+    ref = second_difference_rows(np.ascontiguousarray(rows), 2.5e7)
+    np.testing.assert_array_equal(second_difference_rows(rows, 2.5e7), ref)
+    np.testing.assert_array_equal(second_difference(got, 5000.0, axis=axis), np.moveaxis(ref.reshape(y.shape), 0, axis))
+
+
 def _dot(x, y):
     return np.einsum("ml,ml->m", x, y)
 

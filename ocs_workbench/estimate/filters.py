@@ -106,10 +106,11 @@ def lowpass(x: np.ndarray, fs_hz: float, band_hz: float, order: int = 4, axis: i
     padlen = min(3 * (2 * len(sos) + 1) * 4, n - 1)
     if n < 2:
         return np.array(x, dtype=float, copy=True)
-    # scipy's layout: the time axis last and contiguous (the same layout, so the same rounding of
-    # any later reduction over the result)
+    # scipy's layout for the result: the time axis last and contiguous (the same layout, so the same
+    # rounding of any later reduction over it); the input is read in place, strided (the kernel copies
+    # each channel into its padded buffer anyway: a transposing copy first cost as much as the filter)
     moved = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
-    rows = np.ascontiguousarray(moved.reshape(-1, n))
+    rows = moved.reshape(-1, n)
     out = sosfiltfilt_rows(sos, zi, rows, padlen) if rows.shape[0] else np.empty(rows.shape)
     return np.moveaxis(out.reshape(moved.shape), -1, axis)
 
@@ -124,7 +125,7 @@ def second_difference(x: np.ndarray, fs_hz: float, axis: int = 0) -> np.ndarray:
     x = np.moveaxis(np.asarray(x, dtype=float), axis, 0)
     if len(x) < 3:
         return np.moveaxis(np.zeros(x.shape), 0, axis)
-    rows = np.ascontiguousarray(x.reshape(len(x), -1))
+    rows = x.reshape(len(x), -1)  # any layout (a low-pass's result is time-contiguous per channel): read in place
     return np.moveaxis(second_difference_rows(rows, fs_hz * fs_hz).reshape(x.shape), 0, axis)
 
 

@@ -140,7 +140,8 @@ def sosfiltfilt_rows(sos, zi0, x, padlen):
     zi0 : ndarray, shape (n_sections, 2)
         ``scipy.signal.sosfilt_zi(sos)``: the steady state for a unit step.
     x : ndarray, shape (m, n), float64
-        One signal per row (contiguous rows: the layout scipy filters in, too).
+        One signal per row, any layout (each row is copied into the padded buffer first; the
+        layout scipy filters in is contiguous rows, the same values).
     padlen : int
         0 <= padlen < n.
 
