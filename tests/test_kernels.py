@@ -203,7 +203,7 @@ def test_filters_read_strided_inputs_as_their_contiguous_copies(shape, axis):
     """The filter and second-difference kernels read the channels in place (strided, e.g. the
     (n, k) modal coordinates down axis 0): equal bit for bit to filtering the transposed
     contiguous copy (the way before), on dirty data (spikes, steps, a NaN-free drift)."""
-    from ocs_workbench.estimate.filters import _sos_and_zi, lowpass, second_difference
+    from ocs_workbench.estimate.filters import butter_sos, lowpass, second_difference, sosfilt_zi
     from ocs_workbench.kernels.filters import sosfiltfilt_rows
     from ocs_workbench.kernels.tables import second_difference_rows
 
@@ -211,7 +211,8 @@ def test_filters_read_strided_inputs_as_their_contiguous_copies(shape, axis):
     x = np.cumsum(rng.normal(0, 1e-4, shape), axis=axis) + 1.2
     x[rng.random(shape) < 0.01] += 5e-3
     n = shape[axis]
-    sos, zi = _sos_and_zi(300.0, 5000.0, 4)
+    sos = butter_sos(300.0, 5000.0, 4)
+    zi = sosfilt_zi(sos)
     moved = np.moveaxis(x, axis, -1).reshape(-1, n)
     pad = min(12 * (2 * len(sos) + 1), n - 1)
     np.testing.assert_array_equal(sosfiltfilt_rows(sos, zi, moved, pad),
