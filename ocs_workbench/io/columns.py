@@ -79,25 +79,15 @@ class ColumnPlan:
         nonfinite = {col: int(n - np.count_nonzero(np.isfinite(buf[col]))) for col in self.scalars}
         nan_count: dict[str, int] = {}
         implausible: dict[str, int] = {}
+        from ..kernels.readings import clean_ranges_mm  # here: numba only where runs are read
+
         for key, group in (("laser", self.lasers), ("frame", self.frames)):
-            out = buf[key]
-            for j, las in enumerate(group):
-                col = out[:, j]
-                finite = np.isfinite(col)
-                bad = int(n - np.count_nonzero(finite))
+            # one pass: ±inf and implausible readings become NaN, offset, mm -> m
+            counts = clean_ranges_mm(buf[key], np.array([las.offset_mm for las in group], float), MAX_RANGE_MM)
+            for las, (bad, nan, absurd) in zip(group, counts.tolist(), strict=True):
                 nonfinite[las.column] = bad
-                nan_count[las.column] = int(np.count_nonzero(np.isnan(col))) if bad else 0
-                if bad:
-                    col[~finite] = np.nan  # +-inf is a dropout too
-                implausible[las.column] = 0
-                # fmin/fmax skip NaN: the common all-plausible column costs two reductions
-                if bad < n and not (np.fmin.reduce(col) >= 0.0 and np.fmax.reduce(col) <= MAX_RANGE_MM):
-                    with np.errstate(invalid="ignore"):
-                        absurd = (col < 0.0) | (col > MAX_RANGE_MM)
-                    implausible[las.column] = int(np.count_nonzero(absurd))
-                    col[absurd] = np.nan
-                col += las.offset_mm
-            out /= 1000.0
+                nan_count[las.column] = nan
+                implausible[las.column] = absurd
         rate = rate_by_segment(t, c, segment)
         speed = buf["speed_kmh"] if self.has_speed else rate
         quality = run_quality(t, speed, rate, offset, prev_t, nan_count, nonfinite, implausible)

@@ -14,7 +14,38 @@ from ..errors import OutputError
 from .atomic import AtomicFile
 from .outputs import RESULT_UNITS
 
-__all__ = ["ResultsWriter"]
+__all__ = ["ResultsWriter", "arrow_column"]
+
+#: A str column with more distinct values than this is converted by ``pa.array`` (row by row).
+MAX_LEVELS = 16
+
+
+def arrow_column(values: np.ndarray) -> pa.Array:
+    """One results column (n,) as an Arrow array, equal to ``pa.array(values)``.
+
+    Numeric and bool columns are ``pa.array``'s (no copy for numbers). A str column (numpy
+    ``U``, e.g. ``frame_source``) repeats a few values: converted row by row it costs ~25 ms per
+    131,072 rows, so it is built from codes instead, its distinct values taken by index (the
+    same string array, values and type: ~2 ms); with more than :data:`MAX_LEVELS` distinct
+    values, or a NUL in one, it falls back to ``pa.array``.
+    """
+    if values.dtype.kind != "U" or values.ndim != 1 or len(values) == 0:
+        return pa.array(values)
+    codes = np.empty(len(values), dtype=np.int8)
+    todo = np.ones(len(values), dtype=bool)
+    levels: list[str] = []
+    first = 0
+    while len(levels) < MAX_LEVELS:
+        same = values == values[first]
+        codes[same] = len(levels)
+        levels.append(str(values[first]))
+        todo &= ~same
+        first = int(np.argmax(todo))
+        if not todo[first]:
+            if any("\x00" in level for level in levels):  # pa.array ends a numpy str at a NUL
+                break
+            return pa.array(levels, type=pa.string()).take(pa.array(codes))
+    return pa.array(values)
 
 
 class ResultsWriter:
@@ -30,7 +61,7 @@ class ResultsWriter:
         """One row group of ``columns`` (each shape (n,)); ``metadata``: the file's key/values,
         taken from the first block."""
         if self._writer is None:
-            fields = [pa.field(name, pa.array(v[:1]).type, metadata={"unit": RESULT_UNITS[name]}
+            fields = [pa.field(name, arrow_column(v[:1]).type, metadata={"unit": RESULT_UNITS[name]}
                                if name in RESULT_UNITS else None) for name, v in columns.items()]  # fmt: skip
             schema = pa.schema(fields, metadata={k.encode(): str(v).encode() for k, v in metadata.items()})
             self._file = AtomicFile(self.path)
@@ -45,7 +76,7 @@ class ResultsWriter:
                 self._file.discard()
                 raise OutputError(f"{self.path}: cannot write ({exc})") from None
         n = len(next(iter(columns.values())))
-        batch = pa.record_batch([pa.array(v) for v in columns.values()], schema=self._writer.schema)
+        batch = pa.record_batch([arrow_column(v) for v in columns.values()], schema=self._writer.schema)
         self._writer.write_batch(batch, row_group_size=n)
 
     def close(self) -> None:
