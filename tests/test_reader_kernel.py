@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from ocs_workbench.io.results import MAX_LEVELS, arrow_column
+from ocs_workbench.io.results import MAX_LEVELS, MIN_ROWS_BY_CODES, arrow_column
 from ocs_workbench.io.run import MAX_RANGE_MM
 from ocs_workbench.kernels.readings import clean_ranges_mm
 
@@ -83,8 +83,9 @@ def test_reading_kernel_equals_numpy(n, m, seed):
         ["a\x00b", "c"],  # pa.array ends a numpy str at a NUL
     ],
 )
-def test_string_column_equals_pa_array(values):
-    v = np.array(values)
+@pytest.mark.parametrize("repeat", [1, MIN_ROWS_BY_CODES])
+def test_string_column_equals_pa_array(values, repeat):
+    v = np.array(values * repeat)
     got, ref = arrow_column(v), pa.array(v)
     assert got.type == ref.type == pa.string()
     assert got.equals(ref)

@@ -18,6 +18,9 @@ __all__ = ["ResultsWriter", "arrow_column"]
 
 #: A str column with more distinct values than this is converted by ``pa.array`` (row by row).
 MAX_LEVELS = 16
+#: ...and so is a str column of fewer rows (the take needs ``pyarrow.compute``, ~60 ms to import
+#: when rerun has not imported it already).
+MIN_ROWS_BY_CODES = 8192
 
 
 def arrow_column(values: np.ndarray) -> pa.Array:
@@ -27,9 +30,9 @@ def arrow_column(values: np.ndarray) -> pa.Array:
     ``U``, e.g. ``frame_source``) repeats a few values: converted row by row it costs ~25 ms per
     131,072 rows, so it is built from codes instead, its distinct values taken by index (the
     same string array, values and type: ~2 ms); with more than :data:`MAX_LEVELS` distinct
-    values, or a NUL in one, it falls back to ``pa.array``.
+    values, a NUL in one, or fewer than :data:`MIN_ROWS_BY_CODES` rows it is ``pa.array``'s.
     """
-    if values.dtype.kind != "U" or values.ndim != 1 or len(values) == 0:
+    if values.dtype.kind != "U" or values.ndim != 1 or len(values) < MIN_ROWS_BY_CODES:
         return pa.array(values)
     codes = np.empty(len(values), dtype=np.int8)
     todo = np.ones(len(values), dtype=bool)
@@ -44,7 +47,9 @@ def arrow_column(values: np.ndarray) -> pa.Array:
         if not todo[first]:
             if any("\x00" in level for level in levels):  # pa.array ends a numpy str at a NUL
                 break
-            return pa.array(levels, type=pa.string()).take(pa.array(codes))
+            import pyarrow.compute as pc  # here: only runs long enough to gain import it
+
+            return pc.take(pa.array(levels, type=pa.string()), pa.array(codes))
     return pa.array(values)
 
 

@@ -4,6 +4,7 @@ queue of scalar rows (used by :mod:`.writer`)."""
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -11,11 +12,11 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from .data import Ragged
+from .data import Ragged, StripFrames
 
 __all__ = [
-    "Queued", "indexes", "mm", "ns", "point_columns", "points", "positions", "scalar_columns", "scalars", "strict",
-    "strips", "vectors",
+    "ListColumn", "Queued", "descriptors", "head_columns", "indexes", "mm", "ns", "point_columns", "points",
+    "scalar_columns", "scalars", "strict", "strip_array", "vec2_array",
 ]  # fmt: skip
 
 
@@ -45,30 +46,10 @@ def strict() -> Iterator[None]:
         rr.set_strict_mode(before)
 
 
-def strips(points: np.ndarray, lengths: np.ndarray) -> rr.components.LineStrip2DBatch:
-    """Line strips as one Arrow array built from flat points (N, 2) and points per strip (vectorized)."""
-    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
-    values = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(points, np.float32).ravel()), type=dtype.value_type
-    )
-    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths, dtype=np.int64)]).astype(np.int32))
-    return rr.components.LineStrip2DBatch(pa.ListArray.from_arrays(offsets, values, type=dtype))
-
-
-def points(ragged: Ragged, start: int, stop: int) -> list[rr.ComponentColumn]:
+def points(ragged: Ragged, start: int, stop: int) -> list[ListColumn]:
     """A Points2D positions column of rows ``start:stop`` (rows may be empty)."""
     values, counts = ragged.rows(start, stop)
-    return [rr.ComponentColumn(rr.Points2D.descriptor_positions(), positions(values), lengths=counts)]
-
-
-def positions(xy: np.ndarray) -> rr.components.Position2DBatch:
-    """Points (N, 2) as a position batch (float32)."""
-    return rr.components.Position2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
-
-
-def vectors(xy: np.ndarray) -> rr.components.Vector2DBatch:
-    """Vectors (N, 2) as a vector batch (float32)."""
-    return rr.components.Vector2DBatch(np.ascontiguousarray(xy, np.float32).reshape(-1, 2))
+    return [ListColumn(descriptors()["positions"], vec2_array(values), counts)]
 
 
 def scalar_columns(values: np.ndarray) -> Any:
@@ -93,3 +74,65 @@ class Queued:
 def scalars(values: np.ndarray) -> Callable[[int, int], Any]:
     """Columns of rows ``start:stop`` of scalars (n,) or (n, k)."""
     return lambda s, e: rr.Scalars.columns(scalars=values[s:e])
+
+
+class ListColumn:
+    """A component column for ``send_columns``: the Arrow list array rerun's
+    :class:`rerun.ComponentColumn` would send (``inner`` cut into rows of ``counts`` (k,)
+    elements), built directly instead of through rerun's batch objects (the strip chunks of 128
+    rows cost more in those than in rerun's own send). The same array: type, values, offsets."""
+
+    __slots__ = ("array", "descriptor")
+
+    def __init__(self, descriptor: Any, inner: pa.Array, counts: np.ndarray) -> None:
+        offsets = np.zeros(len(counts) + 1, dtype=np.int32)
+        np.cumsum(counts, dtype=np.int32, out=offsets[1:])
+        self.descriptor = descriptor
+        self.array = pa.ListArray.from_arrays(offsets, inner)
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+@functools.cache
+def descriptors() -> dict[str, Any]:
+    """The component descriptors of the strip entities (made once)."""
+    return {
+        "strips": rr.LineStrips2D.descriptor_strips(),
+        "positions": rr.Points2D.descriptor_positions(),
+        "origins": rr.Arrows2D.descriptor_origins(),
+        "vectors": rr.Arrows2D.descriptor_vectors(),
+    }
+
+
+def vec2_array(xy: np.ndarray) -> pa.Array:
+    """Points or vectors (N, 2) as the Arrow array of a position/vector batch (float32 pairs)."""
+    dtype = rr.components.Position2DBatch._ARROW_DATATYPE
+    return pa.FixedSizeListArray.from_arrays(np.ascontiguousarray(xy, np.float32).reshape(-1), type=dtype)
+
+
+def strip_array(points: np.ndarray, lengths: np.ndarray) -> pa.Array:
+    """Line strips as the Arrow array of a line-strip batch: flat points (N, 2), points per strip."""
+    offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+    np.cumsum(lengths, dtype=np.int32, out=offsets[1:])
+    return pa.ListArray.from_arrays(offsets, vec2_array(points), type=rr.components.LineStrip2DBatch._ARROW_DATATYPE)
+
+
+def head_columns(fr: StripFrames, start: int, stop: int) -> list[ListColumn]:
+    """The ``strip/head`` columns of frames ``start:stop``: the strips (frame line, shape), the
+    lasers' points, the force arrows' origins and vectors."""
+    d = descriptors()
+    points, _ = fr.points.rows(start, stop)
+    lengths, n_strips = fr.strip_lengths.rows(start, stop)
+    lasers, n_lasers = fr.lasers.rows(start, stop)
+    origins, n_arrows = fr.arrow_origins.rows(start, stop)
+    vectors, _ = fr.arrow_vectors.rows(start, stop)
+    return [
+        ListColumn(d["strips"], strip_array(points, lengths), n_strips),
+        ListColumn(d["positions"], vec2_array(lasers), n_lasers),
+        ListColumn(d["origins"], vec2_array(origins), n_arrows),
+        ListColumn(d["vectors"], vec2_array(vectors), n_arrows),
+    ]

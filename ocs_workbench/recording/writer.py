@@ -290,21 +290,8 @@ class RecordingWriter:
         fr = strip_frames(block, rows, self.model, self.cfg, self.header.laser_x_m, o)
         self.stats["strip_frames"] += len(rows)
 
-        def head(s: int, e: int) -> list[rr.ComponentColumn]:
-            points, _ = fr.points.rows(s, e)
-            lengths, n_strips = fr.strip_lengths.rows(s, e)
-            lasers, n_lasers = fr.lasers.rows(s, e)
-            origins, n_arrows = fr.arrow_origins.rows(s, e)
-            vectors, _ = fr.arrow_vectors.rows(s, e)
-            return [
-                rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), col.strips(points, lengths), lengths=n_strips),
-                rr.ComponentColumn(rr.Points2D.descriptor_positions(), col.positions(lasers), lengths=n_lasers),
-                rr.ComponentColumn(rr.Arrows2D.descriptor_origins(), col.positions(origins), lengths=n_arrows),
-                rr.ComponentColumn(rr.Arrows2D.descriptor_vectors(), col.vectors(vectors), lengths=n_arrows),
-            ]
-
         t, c = block.time_s[rows], block.chainage_m[rows]
-        self._send("strip/head", t, c, head, o.strip_chunk_rows)
+        self._send("strip/head", t, c, lambda s, e: col.head_columns(fr, s, e), o.strip_chunk_rows)
         self._send("strip/contact", t, c, lambda s, e: col.points(fr.contact, s, e), self._scalar_chunk)
 
     def _emit_envelopes(self, rows: dict[str, np.ndarray], starts: np.ndarray) -> None:
