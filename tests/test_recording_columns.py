@@ -1,6 +1,7 @@
-"""The recording's strip columns built straight as Arrow arrays (recording/columns.py) against
-rerun's own batch objects they replaced: the same arrays (type, offsets, values) and descriptors
-for every chunk of a real analysis' strip frames, empty rows (invalid fits, dropouts) included."""
+"""The recording's strip view against what it replaced: the strip frames drawn by the compiled
+kernel (recording/data.py strip_frames, kernels/drawing.py) against the numpy drawing, bit for
+bit; the strip columns built straight as Arrow arrays (recording/columns.py) against rerun's own
+batch objects: the same arrays (type, offsets, values) and descriptors, empty rows included."""
 
 from __future__ import annotations
 
@@ -11,9 +12,66 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 
+from ocs_workbench.estimate.estimator import fitted_shape
 from ocs_workbench.model.response import build_model
 from ocs_workbench.recording import columns as col
-from ocs_workbench.recording.data import RecordingBlock, RecordingOptions, strip_frames
+from ocs_workbench.recording.data import Ragged, RecordingBlock, RecordingOptions, StripFrames, strip_frames
+
+
+def reference_strip_frames(block, rows, model, cfg, laser_x_m, opts) -> StripFrames:
+    """recording/data.py's strip_frames in numpy, as it was before the kernel."""
+    scale = opts.deflection_scale
+    half = cfg.slider.length_m / 2
+    x = np.linspace(-half, half, max(3, cfg.estimation.shape_points))
+    n_pts, k = len(x), len(rows)
+    b0 = block.frame_line_m[rows, 0][:, None]
+    b1 = block.frame_line_m[rows, 1][:, None]
+
+    def xy(xs: np.ndarray, heights: np.ndarray) -> np.ndarray:
+        """Display points (k, m, 2) of heights above rail (k, m) at xs (m,)."""
+        ys = -(heights - b0) * scale
+        return np.stack([np.broadcast_to(xs, ys.shape), ys], axis=-1).astype(np.float32)
+
+    shape = xy(x, fitted_shape(block, model, rows, x))  # NaN where the fit did not solve
+    springs = np.asarray(cfg.slider.spring_positions_m, float)
+    frame = xy(springs, b0 + b1 * springs[None, :])
+    shape_ok = np.all(np.isfinite(shape), axis=(1, 2))
+    frame_ok = np.all(np.isfinite(frame), axis=(1, 2))
+    both = np.concatenate([frame, shape], axis=1)
+    take = np.concatenate([np.repeat(frame_ok[:, None], 2, 1), np.repeat(shape_ok[:, None], n_pts, 1)], axis=1)
+    which = np.column_stack([frame_ok, shape_ok])
+    lengths = np.broadcast_to(np.array([2, n_pts], np.int32), which.shape)
+
+    lasers = xy(np.asarray(laser_x_m, float), block.laser_height_m[rows])
+    laser_ok = np.all(np.isfinite(lasers), axis=2)
+
+    # Contact points: the drawn shape linearly interpolated at each contact position (uniform
+    # grid); two where the second wire was fitted (then the wires' band positions and loads)
+    f2 = block.contact_force_2_N[rows]
+    two = np.isfinite(f2) & np.isfinite(block.contact_position_2_m[rows])
+    a = np.stack([np.where(two, block.contact_position_m[rows], block.position_raw_m[rows]),
+                  np.where(two, block.contact_position_2_m[rows], np.nan)], axis=1)  # fmt: skip
+    force = np.stack([np.where(two, block.contact_force_N[rows] - f2, block.contact_force_N[rows]),
+                      np.where(two, f2, np.nan)], axis=1)  # fmt: skip
+    u = np.clip((np.nan_to_num(a) + half) / (2 * half) * (n_pts - 1), 0, n_pts - 1)
+    i0 = np.minimum(np.floor(u).astype(np.int64), n_pts - 2)
+    w = (u - i0).astype(np.float32)
+    r = np.arange(k)[:, None]
+    yc = shape[r, i0, 1] * (1 - w) + shape[r, i0 + 1, 1] * w
+    contact = np.stack([a, yc], axis=-1).astype(np.float32)  # (k, 2, 2)
+    ok = (shape_ok & block.valid[rows])[:, None] & np.isfinite(a) & np.isfinite(force)
+    vectors = np.stack([np.zeros_like(force), np.nan_to_num(force) * opts.force_scale_m_per_N], axis=-1)
+    vectors = vectors.astype(np.float32)
+    n_ok = ok.sum(axis=1).astype(np.int32)
+    return StripFrames(
+        rows=rows,
+        points=Ragged(both[take], take.sum(axis=1)),
+        strip_lengths=Ragged(lengths[which], which.sum(axis=1)),
+        lasers=Ragged(lasers[laser_ok], laser_ok.sum(axis=1)),
+        contact=Ragged(contact[ok], n_ok),
+        arrow_origins=Ragged((contact - vectors)[ok], n_ok),
+        arrow_vectors=Ragged(vectors[ok], n_ok),
+    )
 
 
 def reference_strips(points: np.ndarray, lengths: np.ndarray) -> rr.components.LineStrip2DBatch:
@@ -64,7 +122,12 @@ def frames(dirty_analysed):
     valid, line = block.valid.copy(), block.frame_line_m.copy()
     valid[::40] = False  # no contact drawn
     line[::90] = np.nan  # no frame line, no shape
-    block = dataclasses.replace(block, valid=valid, frame_line_m=line)
+    f2, p2, pos = block.contact_force_2_N.copy(), block.contact_position_2_m.copy(), block.position_raw_m.copy()
+    f2[1000:3000], p2[1000:3000] = 30.0, 0.25  # a second wire
+    p2[1500:1600] = np.nan  # ... not fitted there
+    pos[::77], pos[5::77], pos[9::77] = np.inf, -np.inf, np.nan  # contact positions off the grid
+    block = dataclasses.replace(block, valid=valid, frame_line_m=line, contact_force_2_N=f2,
+                                contact_position_2_m=p2, position_raw_m=pos)  # fmt: skip
     rows = np.arange(0, block.n, 7)
     return strip_frames(block, rows, build_model(res.config), res.config, res.run.laser_x_m, RecordingOptions())
 
@@ -80,3 +143,30 @@ def test_head_columns_equal_rerun_batches(frames):
     ]:
         assert_same_columns(col.head_columns(frames, s, e), reference_head(frames, s, e))
         assert_same_columns(col.points(frames.contact, s, e), reference_points(frames.contact, s, e))
+
+
+def test_strip_frames_equal_numpy(dirty_analysed):
+    """The compiled drawing against the numpy one, bit for bit, on the same dirty frames."""
+    res = dirty_analysed
+    block = RecordingBlock.from_parts(res.run, res.estimate)
+    line, valid = block.frame_line_m.copy(), block.valid.copy()
+    line[::90] = np.nan
+    valid[::40] = False
+    f2, p2, pos = block.contact_force_2_N.copy(), block.contact_position_2_m.copy(), block.position_raw_m.copy()
+    f2[1000:3000], p2[1000:3000] = 30.0, 0.25
+    p2[1500:1600] = np.nan
+    pos[::77], pos[5::77], pos[9::77] = np.inf, -np.inf, np.nan
+    block = dataclasses.replace(block, valid=valid, frame_line_m=line, contact_force_2_N=f2,
+                                contact_position_2_m=p2, position_raw_m=pos)  # fmt: skip
+    model, opts = build_model(res.config), RecordingOptions()
+    for rows in (np.arange(0, block.n, 3), np.arange(1000, 3000), np.array([9]), np.array([], dtype=np.int64)):
+        got = strip_frames(block, rows, model, res.config, res.run.laser_x_m, opts)
+        with np.errstate(over="ignore"):  # the infinite positions, as numpy drew them
+            ref = reference_strip_frames(block, rows, model, res.config, res.run.laser_x_m, opts)
+        for name in ("points", "strip_lengths", "lasers", "contact", "arrow_origins", "arrow_vectors"):
+            g, r = getattr(got, name), getattr(ref, name)
+            assert g.values.dtype == r.values.dtype and g.values.shape == r.values.shape, name
+            assert g.values.tobytes() == r.values.tobytes(), name
+            np.testing.assert_array_equal(g.counts, r.counts)
+        if len(rows) > 100:
+            assert (got.contact.counts == 2).any() and (got.contact.counts == 0).any()

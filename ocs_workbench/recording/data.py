@@ -37,6 +37,7 @@ from ..config import Config
 from ..detect.events import Event
 from ..detect.kinds import KINDS, kind
 from ..estimate.estimator import fitted_shape
+from ..kernels.drawing import strip_drawing
 from ..rows import true_runs
 
 __all__ = [
@@ -247,58 +248,37 @@ class StripFrames:
 def strip_frames(
     block: RecordingBlock, rows: np.ndarray, model: Any, cfg: Config, laser_x_m: Sequence[float], opts: RecordingOptions
 ) -> StripFrames:
-    """Deformed shape, frame line, lasers, contact point and force arrow for ``rows`` of ``block``."""
-    scale = opts.deflection_scale
+    """Deformed shape, frame line, lasers, contact point and force arrow for ``rows`` of ``block``.
+
+    The contact points are the drawn shape linearly interpolated at each contact position (uniform
+    grid); two where the second wire was fitted (then the wires' band positions and loads). The
+    drawing is one compiled pass (:func:`~ocs_workbench.kernels.drawing.strip_drawing`).
+    """
     half = cfg.slider.length_m / 2
     x = np.linspace(-half, half, max(3, cfg.estimation.shape_points))
-    n_pts, k = len(x), len(rows)
-    b0 = block.frame_line_m[rows, 0][:, None]
-    b1 = block.frame_line_m[rows, 1][:, None]
-
-    def xy(xs: np.ndarray, heights: np.ndarray) -> np.ndarray:
-        """Display points (k, m, 2) of heights above rail (k, m) at xs (m,)."""
-        ys = -(heights - b0) * scale
-        return np.stack([np.broadcast_to(xs, ys.shape), ys], axis=-1).astype(np.float32)
-
-    shape = xy(x, fitted_shape(block, model, rows, x))  # NaN where the fit did not solve
-    springs = np.asarray(cfg.slider.spring_positions_m, float)
-    frame = xy(springs, b0 + b1 * springs[None, :])
-    shape_ok = np.all(np.isfinite(shape), axis=(1, 2))
-    frame_ok = np.all(np.isfinite(frame), axis=(1, 2))
-    both = np.concatenate([frame, shape], axis=1)
-    take = np.concatenate([np.repeat(frame_ok[:, None], 2, 1), np.repeat(shape_ok[:, None], n_pts, 1)], axis=1)
-    which = np.column_stack([frame_ok, shape_ok])
-    lengths = np.broadcast_to(np.array([2, n_pts], np.int32), which.shape)
-
-    lasers = xy(np.asarray(laser_x_m, float), block.laser_height_m[rows])
-    laser_ok = np.all(np.isfinite(lasers), axis=2)
-
-    # Contact points: the drawn shape linearly interpolated at each contact position (uniform
-    # grid); two where the second wire was fitted (then the wires' band positions and loads)
-    f2 = block.contact_force_2_N[rows]
-    two = np.isfinite(f2) & np.isfinite(block.contact_position_2_m[rows])
+    line = block.frame_line_m[rows]
+    shape = fitted_shape(block, model, rows, x)  # NaN where the fit did not solve
+    f, f2 = block.contact_force_N[rows], block.contact_force_2_N[rows]
+    p2 = block.contact_position_2_m[rows]
+    two = np.isfinite(f2) & np.isfinite(p2)
     a = np.stack([np.where(two, block.contact_position_m[rows], block.position_raw_m[rows]),
-                  np.where(two, block.contact_position_2_m[rows], np.nan)], axis=1)  # fmt: skip
-    force = np.stack([np.where(two, block.contact_force_N[rows] - f2, block.contact_force_N[rows]),
-                      np.where(two, f2, np.nan)], axis=1)  # fmt: skip
-    u = np.clip((np.nan_to_num(a) + half) / (2 * half) * (n_pts - 1), 0, n_pts - 1)
-    i0 = np.minimum(np.floor(u).astype(np.int64), n_pts - 2)
-    w = (u - i0).astype(np.float32)
-    r = np.arange(k)[:, None]
-    yc = shape[r, i0, 1] * (1 - w) + shape[r, i0 + 1, 1] * w
-    contact = np.stack([a, yc], axis=-1).astype(np.float32)  # (k, 2, 2)
-    ok = (shape_ok & block.valid[rows])[:, None] & np.isfinite(a) & np.isfinite(force)
-    vectors = np.stack([np.zeros_like(force), np.nan_to_num(force) * opts.force_scale_m_per_N], axis=-1)
-    vectors = vectors.astype(np.float32)
-    n_ok = ok.sum(axis=1).astype(np.int32)
+                  np.where(two, p2, np.nan)], axis=1)  # fmt: skip
+    force = np.stack([np.where(two, f - f2, f), np.where(two, f2, np.nan)], axis=1)
+    out = strip_drawing(
+        np.ascontiguousarray(shape, float), x, np.ascontiguousarray(line[:, 0]), np.ascontiguousarray(line[:, 1]),
+        np.asarray(cfg.slider.spring_positions_m, float), np.asarray(laser_x_m, float),
+        np.ascontiguousarray(block.laser_height_m[rows], float), a, force, np.ascontiguousarray(block.valid[rows]),
+        float(opts.deflection_scale), float(half), float(opts.force_scale_m_per_N),
+    )  # fmt: skip
+    points, n_points, lengths, n_strips, lasers, n_lasers, contact, n_contact, origins, vectors = out
     return StripFrames(
         rows=rows,
-        points=Ragged(both[take], take.sum(axis=1)),
-        strip_lengths=Ragged(lengths[which], which.sum(axis=1)),
-        lasers=Ragged(lasers[laser_ok], laser_ok.sum(axis=1)),
-        contact=Ragged(contact[ok], n_ok),
-        arrow_origins=Ragged((contact - vectors)[ok], n_ok),
-        arrow_vectors=Ragged(vectors[ok], n_ok),
+        points=Ragged(points, n_points),
+        strip_lengths=Ragged(lengths, n_strips),
+        lasers=Ragged(lasers, n_lasers),
+        contact=Ragged(contact, n_contact),
+        arrow_origins=Ragged(origins, n_contact),
+        arrow_vectors=Ragged(vectors, n_contact),
     )
 
 
