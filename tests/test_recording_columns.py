@@ -6,6 +6,7 @@ batch objects: the same arrays (type, offsets, values) and descriptors, empty ro
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pyarrow as pa
@@ -15,6 +16,7 @@ import rerun as rr
 from ocs_workbench.estimate.estimator import fitted_shape
 from ocs_workbench.model.response import build_model
 from ocs_workbench.recording import columns as col
+from ocs_workbench.recording.cells import SERIES_FIELDS, CellStream, cell_starts, envelope_cells, smooth_cells
 from ocs_workbench.recording.data import Ragged, RecordingBlock, RecordingOptions, StripFrames, strip_frames
 
 
@@ -170,3 +172,64 @@ def test_strip_frames_equal_numpy(dirty_analysed):
             np.testing.assert_array_equal(g.counts, r.counts)
         if len(rows) > 100:
             assert (got.contact.counts == 2).any() and (got.contact.counts == 0).any()
+
+
+class ReferenceCellStream:
+    """recording/cells.py's CellStream as it was: the held-back cell joined with the whole block."""
+
+    def __init__(self, step_m, max_dt_s, emit):
+        self.step_m, self.max_dt_s, self.emit = step_m, max_dt_s, emit
+        self.pending = None
+
+    def push(self, rows, *, final=False):
+        if self.pending is not None:
+            rows = self.pending if rows is None else {k: np.concatenate([self.pending[k], v]) for k, v in rows.items()}
+        self.pending = None
+        if rows is None or len(rows["time_s"]) == 0:
+            return
+        starts = cell_starts(rows["time_s"], rows["chainage_m"], self.step_m, self.max_dt_s)
+        if not final:
+            cut = int(starts[-1])
+            self.pending = {k: v[cut:] for k, v in rows.items()}
+            rows, starts = {k: v[:cut] for k, v in rows.items()}, starts[:-1]
+        if len(starts):
+            self.emit(rows, starts)
+
+
+def cells_of(stream_cls, rows, cuts, step_m=0.5, max_dt_s=0.1):
+    """Every emitted cell (first time, envelopes, means) of ``rows`` pushed in pieces at ``cuts``."""
+    out = []
+
+    def emit(r, starts):
+        env, smooth = envelope_cells(r, starts), smooth_cells(r, starts)
+        out.append(np.column_stack([r["time_s"][starts], env["force_N"], env["accel_m_s2"], *smooth.values()]))
+
+    stream = stream_cls(step_m, max_dt_s, emit)
+    edges = [0, *cuts, len(rows["time_s"])]
+    for a, b in itertools.pairwise(edges):
+        stream.push({k: v[a:b] for k, v in rows.items()})
+    stream.push(None, final=True)
+    return np.concatenate(out) if out else np.zeros((0, 8))
+
+
+def series_rows(n, seed, direction=1):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 2000.0
+    v = np.where((t > 0.3) & (t < 0.6), 0.0, 40.0)  # a standstill: cells close on time
+    c = direction * np.cumsum(v) / 2000.0
+    rows = {"time_s": t, "chainage_m": c, "speed_kmh": v * 3.6}
+    for name in ("contact_force_N", "contact_force_stats_N", "contact_position_m", "wire_height_m", "accel_max_m_s2"):
+        rows[name] = rng.normal(size=n)
+    rows["contact_force_N"][rng.random(n) < 0.05] = np.nan
+    rows["valid"] = rng.random(n) > 0.1
+    return {k: rows[k] for k in SERIES_FIELDS}
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_cell_stream_equals_joining_whole_blocks(direction):
+    rows = series_rows(3000, 3, direction)
+    rng = np.random.default_rng(4)
+    for cuts in ([], [1], [1, 2, 3], [100, 101, 1500], sorted(rng.choice(np.arange(1, 3000), 60, replace=False))):
+        got, ref = cells_of(CellStream, rows, cuts), cells_of(ReferenceCellStream, rows, cuts)
+        assert got.shape == ref.shape and got.shape[0] > 50
+        assert got.tobytes() == ref.tobytes()

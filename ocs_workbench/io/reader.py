@@ -155,7 +155,8 @@ class RunReader:
             scan = SegmentScanner(self.path, has_speed)
             row = 0
             for arrays, rows in iter_batches(self.path, self._pf, cols, BATCH_ROWS):
-                x = {k: a.to_numpy(zero_copy_only=False).astype(np.float64) for k, a in arrays.items()}
+                # float64 columns as they are (no copy: the scanner only reads them)
+                x = {k: np.asarray(a.to_numpy(zero_copy_only=False), dtype=np.float64) for k, a in arrays.items()}
                 scan.add(x["time_s"], x["chainage_m"], x.get("speed_kmh"), row)
                 row += rows
             self._segments = scan.finish()

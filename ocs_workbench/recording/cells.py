@@ -85,9 +85,17 @@ class CellStream:
         self.pending: dict[str, np.ndarray] | None = None
 
     def push(self, rows: dict[str, np.ndarray] | None, *, final: bool = False) -> None:
-        """Add rows (None: none); with ``final`` the held-back cell is closed too."""
-        if self.pending is not None:
-            rows = self.pending if rows is None else {k: np.concatenate([self.pending[k], v]) for k, v in rows.items()}
+        """Add rows (None: none); with ``final`` the held-back cell is closed too.
+
+        The held-back cell is joined with the new rows of its cell only (a few rows, not the whole
+        block) and emitted on its own; the cells the same as over the rows joined (tested).
+        """
+        if self.pending is not None and rows is not None and len(rows["time_s"]):
+            rows = self._continue(rows, final)
+            if rows is None:
+                return
+        elif self.pending is not None:
+            rows = self.pending
         self.pending = None
         if rows is None or len(rows["time_s"]) == 0:
             return
@@ -98,3 +106,23 @@ class CellStream:
             rows, starts = {k: v[:cut] for k, v in rows.items()}, starts[:-1]
         if len(starts):
             self.emit(rows, starts)
+
+    def _continue(self, rows: dict[str, np.ndarray], final: bool) -> dict[str, np.ndarray] | None:
+        """Close the held-back cell with the new rows that continue it; the rows after it (None:
+        all of them continue it, still held back)."""
+        pending = self.pending
+        assert pending is not None
+        t, c = rows["time_s"], rows["chainage_m"]
+        same = len(cell_starts(np.r_[pending["time_s"][-1], t[:1]], np.r_[pending["chainage_m"][-1], c[:1]],
+                               self.step_m, self.max_dt_s)) == 1  # fmt: skip
+        end = 0
+        if same:
+            starts = cell_starts(t, c, self.step_m, self.max_dt_s)
+            end = int(starts[1]) if len(starts) > 1 else len(t)
+        head = {k: np.concatenate([pending[k], v[:end]]) for k, v in rows.items()}
+        if end == len(t) and not final:
+            self.pending = head
+            return None
+        self.pending = None
+        self.emit(head, np.zeros(1, np.int64))
+        return {k: v[end:] for k, v in rows.items()}
