@@ -1,6 +1,6 @@
 """The reader's and the results writer's fast paths against what they replaced: the laser
-readings' one-pass cleaning (ocs_workbench.kernels.readings) against the numpy column loop of
-io/columns.py, bit for bit on dirty readings; the results' str columns built from codes
+readings' one-pass cleaning into the block's buffer (ocs_workbench.kernels.readings) against the
+numpy column loop of io/columns.py, bit for bit on dirty readings, in pieces; the results' str columns built from codes
 (io.results.arrow_column) against ``pa.array``."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 
 from ocs_workbench.io.results import MAX_LEVELS, MIN_ROWS_BY_CODES, arrow_column
 from ocs_workbench.io.run import MAX_RANGE_MM
-from ocs_workbench.kernels.readings import clean_ranges_mm
+from ocs_workbench.kernels.readings import clean_ranges_into
 
 
 def reference_clean(out: np.ndarray, offsets_mm: list[float]) -> np.ndarray:
@@ -61,9 +61,15 @@ def dirty_readings(n: int, m: int, seed: int) -> np.ndarray:
 def test_reading_kernel_equals_numpy(n, m, seed):
     x = dirty_readings(n, m, seed)
     offsets = [float(v) for v in np.linspace(-2.5, 3.0, m)]
-    ref, got = x.copy(), x.copy()
+    ref = x.copy()
     counts_ref = reference_clean(ref, offsets)
-    counts = clean_ranges_mm(got, np.array(offsets, float), MAX_RANGE_MM)
+    got = np.full((n + 3, m), 7.0)  # the block's buffer: pieces land at their rows
+    counts = np.zeros((m, 3), np.int64)
+    cut = n // 3
+    for a, b in ((0, cut), (cut, n)):  # two pieces of one block, counted together
+        clean_ranges_into(np.ascontiguousarray(x[a:b].T), got, 3 + a, np.array(offsets, float), MAX_RANGE_MM, counts)
+    assert (got[:3] == 7.0).all()
+    got = got[3:]
     np.testing.assert_array_equal(counts, counts_ref)
     assert got.tobytes() == ref.tobytes()  # bit for bit, NaNs included
     if n > 1000 and m > 2:

@@ -26,8 +26,9 @@ Batch = tuple[dict[str, pa.Array], int]
 class ColumnPlan:
     """Which columns to read, where each one goes, and how the buffers become a :class:`Run`.
 
-    Laser readings are written straight into the ``(n, n_lasers)`` arrays of the run and
-    converted to metres in place, so a run costs one float64 copy of its data.
+    Laser readings are written straight into the ``(n, n_lasers)`` arrays of the run, cleaned
+    and converted to metres on the way (:func:`~ocs_workbench.kernels.readings.clean_ranges_into`),
+    so a run costs one float64 copy of its data (and one of a batch's lasers while it is copied).
     """
 
     def __init__(self, config: Config, schema: pa.Schema, columns_extra: Sequence[str]) -> None:
@@ -39,6 +40,10 @@ class ColumnPlan:
         self.slots: dict[str, tuple[str, int | None]] = {c: (c, None) for c in self.scalars}
         self.slots.update({las.column: ("laser", j) for j, las in enumerate(self.lasers)})
         self.slots.update({las.column: ("frame", j) for j, las in enumerate(self.frames)})
+        self.groups = {"laser": self.lasers, "frame": self.frames}
+        self.offsets_mm = {
+            key: np.array([las.offset_mm for las in g], dtype=np.float64) for key, g in self.groups.items()
+        }
         self.extra = list(dict.fromkeys(columns_extra))
         self.columns = list(dict.fromkeys([*self.slots, *self.extra]))
 
@@ -47,20 +52,27 @@ class ColumnPlan:
         buf: dict[str, Any] = {c: np.empty(n, dtype=np.float64) for c in self.scalars}
         buf["laser"] = np.empty((n, len(self.lasers)), dtype=np.float64)
         buf["frame"] = np.empty((n, len(self.frames)), dtype=np.float64)
+        # per laser, as the pieces are filled: non-finite, NaN (of those), implausible readings
+        buf["counts"] = {key: np.zeros((len(g), 3), dtype=np.int64) for key, g in self.groups.items()}
         buf["extra"] = {c: [] for c in self.extra}
         return buf
 
     def fill(self, buf: dict[str, Any], arrays: dict[str, pa.Array], row: int) -> None:
-        """Copy one batch into the buffers from ``row`` on."""
-        for col, arr in arrays.items():
-            slot = self.slots.get(col)
-            if slot is not None:
-                values = arr.to_numpy(zero_copy_only=False)  # nulls become NaN
-                key, j = slot
-                target = buf[key] if j is None else buf[key][:, j]
-                target[row : row + len(values)] = values
-            if col in buf["extra"]:
-                buf["extra"][col].append(arr)
+        """Copy one batch into the buffers from ``row`` on: the lasers' readings cleaned, offset
+        and converted to m on the way (one compiled pass per group of lasers; nulls are NaN)."""
+        from ..kernels.readings import clean_ranges_into  # here: numba only where runs are read
+
+        for col in self.scalars:
+            values = arrays[col].to_numpy(zero_copy_only=False)  # nulls become NaN
+            buf[col][row : row + len(values)] = values
+        for key, group in self.groups.items():
+            if group:
+                cols = [arrays[las.column].to_numpy(zero_copy_only=False) for las in group]
+                src = np.stack(cols, dtype=np.float64, casting="unsafe")  # as assigning into float64
+                clean_ranges_into(src, buf[key], row, self.offsets_mm[key], MAX_RANGE_MM, buf["counts"][key])
+        for col in self.extra:
+            if col in arrays:
+                buf["extra"][col].append(arrays[col])
 
     def build(
         self,
@@ -72,19 +84,16 @@ class ColumnPlan:
         prev_t: float | None = None,
         segment: np.ndarray | None = None,
     ) -> Run:
-        """The filled buffers as a :class:`Run` of file rows ``offset ..``: lasers cleaned of ±inf
-        and implausible readings, offset and converted to m, speed derived when absent, quality."""
+        """The filled buffers as a :class:`Run` of file rows ``offset ..`` (lasers cleaned of ±inf
+        and implausible readings, offset and converted to m by :meth:`fill`): speed derived when
+        absent, quality."""
         t, c = buf["time_s"], buf["chainage_m"]
         n = t.shape[0]
         nonfinite = {col: int(n - np.count_nonzero(np.isfinite(buf[col]))) for col in self.scalars}
         nan_count: dict[str, int] = {}
         implausible: dict[str, int] = {}
-        from ..kernels.readings import clean_ranges_mm  # here: numba only where runs are read
-
-        for key, group in (("laser", self.lasers), ("frame", self.frames)):
-            # one pass: ±inf and implausible readings become NaN, offset, mm -> m
-            counts = clean_ranges_mm(buf[key], np.array([las.offset_mm for las in group], float), MAX_RANGE_MM)
-            for las, (bad, nan, absurd) in zip(group, counts.tolist(), strict=True):
+        for key, group in self.groups.items():  # counted while the pieces were filled
+            for las, (bad, nan, absurd) in zip(group, buf["counts"][key].tolist(), strict=True):
                 nonfinite[las.column] = bad
                 nan_count[las.column] = nan
                 implausible[las.column] = absurd
