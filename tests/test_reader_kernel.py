@@ -89,9 +89,11 @@ def test_reading_kernel_equals_numpy(n, m, seed):
         ["a\x00b", "c"],  # pa.array ends a numpy str at a NUL
     ],
 )
-@pytest.mark.parametrize("repeat", [1, MIN_ROWS_BY_CODES])
-def test_string_column_equals_pa_array(values, repeat):
-    v = np.array(values * repeat)
+@pytest.mark.parametrize("long", [False, True])
+def test_string_column_equals_pa_array(values, long):
+    v = np.array(values)
+    if long:  # built from codes (short columns are pa.array's)
+        v = np.resize(v, max(len(v), MIN_ROWS_BY_CODES))
     got, ref = arrow_column(v), pa.array(v)
     assert got.type == ref.type == pa.string()
     assert got.equals(ref)
@@ -102,3 +104,36 @@ def test_other_columns_are_pa_array():
     rng = np.random.default_rng(5)
     for v in (rng.normal(size=100), rng.random(100) < 0.5, np.arange(100, dtype=np.int8), np.zeros(0, "U4")):
         assert arrow_column(v).equals(pa.array(v))
+
+
+def test_results_file_is_the_plain_conversions_file(tmp_path):
+    """ResultsWriter's file, byte for byte, is the one written with ``pa.array`` of every column
+    (the writer as it was): str column by codes, two blocks, units and metadata."""
+    import pyarrow.parquet as pq
+
+    from ocs_workbench.io.outputs import RESULT_UNITS
+    from ocs_workbench.io.results import ResultsWriter
+
+    rng = np.random.default_rng(6)
+    n = MIN_ROWS_BY_CODES + 100
+    blocks = []
+    for b in range(2):
+        free = rng.random(n) < (0.0 if b == 0 else 0.3)
+        cols = {"time_s": np.arange(n) / 5000.0 + b, "contact_force_N": rng.normal(100, 20, n)}
+        cols.update(valid=rng.random(n) > 0.01, lasers_used=rng.integers(3, 6, n).astype(np.int8))
+        cols.update(segment=np.zeros(n, np.int32), frame_source=np.where(free, "free", "measured"))
+        blocks.append(cols)
+    meta = {"ocsw.run_id": "x", "ocsw.source_sha256": "0" * 64}
+    writer = ResultsWriter(tmp_path / "a.results.parquet")
+    for cols in blocks:
+        writer.write(cols, meta)
+    writer.close()
+    fields = [pa.field(k, pa.array(v[:1]).type, metadata={"unit": RESULT_UNITS[k]} if k in RESULT_UNITS else None)
+              for k, v in blocks[0].items()]  # fmt: skip
+    schema = pa.schema(fields, metadata={k.encode(): v.encode() for k, v in meta.items()})
+    with pq.ParquetWriter(
+        tmp_path / "b.parquet", schema, write_page_checksum=True, use_dictionary=["frame_source"]
+    ) as w:
+        for cols in blocks:
+            w.write_batch(pa.record_batch([pa.array(v) for v in cols.values()], schema=schema), row_group_size=n)
+    assert (tmp_path / "a.results.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()

@@ -18,9 +18,9 @@ __all__ = ["ResultsWriter", "arrow_column"]
 
 #: A str column with more distinct values than this is converted by ``pa.array`` (row by row).
 MAX_LEVELS = 16
-#: ...and so is a str column of fewer rows (the take needs ``pyarrow.compute``, ~60 ms to import
-#: when rerun has not imported it already).
-MIN_ROWS_BY_CODES = 8192
+#: ...and so is a str column of fewer rows: the take needs ``pyarrow.compute`` (~60 ms to import,
+#: once), which pays from a few blocks of rows on (``pa.array``: ~11 ms per 65,536 rows).
+MIN_ROWS_BY_CODES = 65_536
 
 
 def arrow_column(values: np.ndarray) -> pa.Array:
