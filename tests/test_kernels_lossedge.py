@@ -156,3 +156,18 @@ def test_candidates_outside_the_response_table_are_an_error():
         ref.search(y, 0, tab, (20, 60), 1, 5.0)
     with pytest.raises(IndexError):
         loss_edges.search(y, 0, tab, (20, 60), 1, 5.0)
+
+
+def test_the_least_squares_of_too_few_rows_is_nan_not_the_scratch():
+    from ocs_workbench.kernels.lossedge import lstsq_rows
+
+    rng = np.random.default_rng(3)
+    a, y = rng.normal(size=(8, 3)), rng.normal(size=8)
+    w, z, coef = np.full((8, 3), 7.0), np.full(8, 5.0), np.empty(3)
+    sel = np.zeros(8, dtype=bool)
+    sel[[1, 4]] = True  # two rows, three unknowns
+    assert lstsq_rows(a, y, sel, 0, 3, coef, w, z) == 2
+    assert np.isnan(coef).all()
+    sel[[0, 6, 7]] = True  # five rows: the least-squares solution
+    lstsq_rows(a, y, sel, 0, 3, coef, w, z)
+    np.testing.assert_allclose(coef, np.linalg.lstsq(a[sel], y[sel], rcond=None)[0], rtol=1e-12)

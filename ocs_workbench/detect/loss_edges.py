@@ -26,7 +26,8 @@ A break is placed between two rows, not finer: with its step column free, the te
 between the same two rows fit the same loaded rows by the same model (moving the edge within the
 row only re-parametrises ``c`` and ``s``), so their sums of squares are equal; the first of them
 (the search's order) is the break, and its ``c`` is the break's load at the edge. The search is
-one compiled call per side (:func:`search`, ``kernels/lossedge.py``).
+one compiled call per search (:func:`search`, ``kernels/lossedge.py``): one per side, a second
+when the floor is raised.
 """
 
 from __future__ import annotations

@@ -26,7 +26,8 @@ def lstsq_rows(a, target, sel, c0, k, coef, w, z):
     """``coef[:k]`` = the least-squares solution of ``a[sel, c0:c0+k] · x = target[sel]`` by
     Householder QR; returns the rows used. ``w`` (n, 3) and ``z`` (n,) are scratch. A column with
     nothing left to reflect (zero diagonal) gives inf/NaN (``gelsd`` would give the minimum-norm
-    solution: never on the edge model's systems, each with at least 6 loaded rows)."""
+    solution: never on the edge model's systems, each with at least 6 loaded rows); fewer rows than
+    ``k`` give NaN."""
     m = 0
     for r in range(a.shape[0]):
         if sel[r]:
@@ -34,6 +35,10 @@ def lstsq_rows(a, target, sel, c0, k, coef, w, z):
                 w[m, j] = a[r, c0 + j]
             z[m] = target[r]
             m += 1
+    if m < k:  # fewer rows than unknowns: no least-squares solution here (never on the edge model's systems)
+        for j in range(k):
+            coef[j] = math.nan
+        return m
     for j in range(k):
         xn2 = 0.0
         for r in range(j + 1, m):

@@ -2,7 +2,7 @@
 ``m.any(axis=1)`` make a temporary and reduce along the short axis slowly (a few lasers per row),
 and ``m.sum(axis=0)`` of a boolean (rows, lasers) mask casts and strides (~7 ms per 340 000 × 5);
 these read each row once. Exact (booleans, counts): tests/test_kernels_fit.py,
-tests/test_kernels_lossedge.py."""
+tests/test_kernels_counts.py."""
 
 from __future__ import annotations
 
