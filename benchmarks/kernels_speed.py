@@ -68,6 +68,14 @@ def analyze_start(tree: Path, run: Path, out: Path, cache: Path) -> float:
     return time.perf_counter() - t0
 
 
+def export_tree(rev: str, dest: Path) -> Path:
+    """The files of commit ``rev`` exported into ``dest`` (``git archive``), for a before/after run."""
+    dest.mkdir()
+    archive = subprocess.run(["git", "archive", rev], cwd=ROOT, capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=500_000)
@@ -76,10 +84,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{os.uname().nodename}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory() as tmp:
-        old = Path(tmp) / "before"
-        old.mkdir()
-        archive = subprocess.run(["git", "archive", args.before], cwd=ROOT, capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+        old = export_tree(args.before, Path(tmp) / "before")
         times = {"before": [], "after": []}
         for _ in range(args.repeat):
             times["before"].append(estimators(old, args.rows))

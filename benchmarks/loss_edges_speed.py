@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from kernels_speed import export_tree  # (benchmarks/ is on sys.path when a script there runs)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 RECORD = r"""
@@ -79,10 +81,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{os.uname().nodename}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory() as tmp:
-        old = Path(tmp) / "before"
-        old.mkdir()
-        archive = subprocess.run(["git", "archive", args.before], cwd=ROOT, capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+        old = export_tree(args.before, Path(tmp) / "before")
         run, calls = Path(tmp) / "losses.parquet", Path(tmp) / "calls.pkl"
         length_m = 25.0 * args.losses + 60.0
         chainages = ",".join(str(30 + 25 * i) for i in range(args.losses))
